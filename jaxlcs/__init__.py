@@ -1,0 +1,1 @@
+"""jaxlcs: neural learning classifier systems (spiking and MLP N-XCSF, TCS) in JAX."""
