@@ -1,0 +1,155 @@
+"""Validated learner configuration. Defaults are the paper's (SPEC §0); `[A]` choices are fields.
+
+Host side only: a frozen dataclass of python scalars, checked once in `__post_init__`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+NET_KINDS = ("snn", "mlp")
+MUTATION_DISTRIBUTIONS = ("uniform", "normal")
+TCS_TIME_BASES = ("formations", "steps")
+MERGE_ON = ("network", "genome")
+
+
+def _check_range(name: str, value, lo, hi, lo_open=False, hi_open=False) -> None:
+    """Raise ValueError naming `name` unless lo <= value <= hi (open ends as flagged)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or math.isnan(value):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    bad_lo = value <= lo if lo_open else value < lo
+    bad_hi = value >= hi if hi_open else value > hi
+    if bad_lo or bad_hi:
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        raise ValueError(f"{name} must be in {left}{lo}, {hi}{right}, got {value!r}")
+
+
+def _check_int(name: str, value, lo: int, hi: float = math.inf) -> None:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    _check_range(name, value, lo, hi)
+
+
+@dataclass(frozen=True)
+class XCSFConfig:
+    """Parameters of N-XCSF (SPEC §0-§3) and of TCS (SPEC §4).
+
+    Network sizes: `max_hidden` pads every classifier's hidden layer; growth past it is refused.
+    """
+
+    net: str = "snn"
+    N: int = 20000
+    beta: float = 0.2
+    eps0: float = 0.005
+    # SPEC 8.1: eps0 = 0.005 read relative to the reward range (eps0_abs = eps0 * reward_scale).
+    eps0_relative: bool = True
+    reward_scale: float = 1000.0
+    alpha: float = 0.1
+    nu: float = 5.0
+    delta: float = 0.1
+    theta_ga: float = 50.0
+    theta_del: float = 50.0
+    x0: float = 1.0
+    eta: float = 0.2
+    gamma: float = 0.95
+    fitness_init: float = 0.01
+    error_init: float = 0.0
+    # SNN (SPEC 2.4-2.5)
+    snn_a: float = 0.3
+    snn_b: float = 0.05
+    snn_c: float = 0.0
+    snn_c_ini: float = 0.5
+    snn_mthresh: float = 1.0
+    window: int = 5
+    high_spikes: int = 3
+    # Topology (SPEC 2.1, 2.8, 3.4)
+    initial_hidden: int = 1
+    max_hidden: int = 16
+    birth_link_p: float = 1.0
+    new_link_p: float = 0.5
+    # Self-adaptation (SPEC 2.8, 3.2): initial (mu, psi, omega, tau) ~ U(0, rate_init_max[i]]
+    rate_init_max: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+    rate_min: float = 0.0005
+    # Weight mutation (SPEC 3.3 [A])
+    mutation_size: float = 0.1
+    mutation_distribution: str = "uniform"
+    # Macroclassifiers (SPEC 1.15, 3.6 [A]): "network" merges an offspring whose network equals an
+    # existing one (3.3-3.5 left it unchanged); "genome" also requires equal rates, which 3.2's
+    # continuous self-adaptation almost never leaves equal, so merging all but stops.
+    merge_on: str = "network"
+    # Covering (SPEC 1.3)
+    cover_batch: int = 256
+    cover_max_tries: int = 1_000_000
+    # TCS (SPEC §4, 8.2)
+    tcs: bool = False
+    phi: float = 0.45
+    rho: float = 0.005
+    timeout: int = 20
+    tcs_time_base: str = "formations"
+
+    def __post_init__(self) -> None:
+        if self.net not in NET_KINDS:
+            raise ValueError(f"net must be one of {NET_KINDS}, got {self.net!r}")
+        _check_int("N", self.N, 1)
+        _check_range("beta", self.beta, 0.0, 1.0, lo_open=True)
+        _check_range("eps0", self.eps0, 0.0, math.inf, lo_open=True)
+        _check_range("reward_scale", self.reward_scale, 0.0, math.inf, lo_open=True)
+        _check_range("alpha", self.alpha, 0.0, 1.0, lo_open=True)
+        _check_range("nu", self.nu, 0.0, math.inf, lo_open=True)
+        _check_range("delta", self.delta, 0.0, 1.0)
+        _check_range("theta_ga", self.theta_ga, 0.0, math.inf)
+        _check_range("theta_del", self.theta_del, 0.0, math.inf)
+        _check_range("x0", self.x0, 0.0, math.inf, lo_open=True)
+        _check_range("eta", self.eta, 0.0, 1.0, lo_open=True)
+        _check_range("gamma", self.gamma, 0.0, 1.0)
+        _check_range("fitness_init", self.fitness_init, 0.0, math.inf, lo_open=True)
+        _check_range("error_init", self.error_init, 0.0, math.inf)
+        _check_range("snn_a", self.snn_a, -math.inf, math.inf)
+        _check_range("snn_b", self.snn_b, 0.0, 1.0)
+        _check_range("snn_c", self.snn_c, 0.0, math.inf)
+        _check_range("snn_c_ini", self.snn_c_ini, 0.0, math.inf)
+        _check_range("snn_mthresh", self.snn_mthresh, 0.0, math.inf, lo_open=True)
+        _check_int("window", self.window, 1, 64)
+        _check_int("high_spikes", self.high_spikes, 1, self.window)
+        _check_int("max_hidden", self.max_hidden, 1, 256)
+        _check_int("initial_hidden", self.initial_hidden, 1, self.max_hidden)
+        _check_range("birth_link_p", self.birth_link_p, 0.0, 1.0)
+        _check_range("new_link_p", self.new_link_p, 0.0, 1.0)
+        if len(self.rate_init_max) != 4:
+            raise ValueError("rate_init_max must hold 4 values (mu, psi, omega, tau)")
+        for name, v in zip(("mu", "psi", "omega", "tau"), self.rate_init_max, strict=True):
+            _check_range(f"rate_init_max[{name}]", v, 0.0, 1.0, lo_open=True)
+        _check_range("rate_min", self.rate_min, 0.0, 1.0, lo_open=True)
+        _check_range("mutation_size", self.mutation_size, 0.0, 2.0)
+        if self.mutation_distribution not in MUTATION_DISTRIBUTIONS:
+            raise ValueError(
+                f"mutation_distribution must be one of {MUTATION_DISTRIBUTIONS}, "
+                f"got {self.mutation_distribution!r}"
+            )
+        if self.merge_on not in MERGE_ON:
+            raise ValueError(f"merge_on must be one of {MERGE_ON}, got {self.merge_on!r}")
+        _check_int("cover_batch", self.cover_batch, 1, 1 << 16)
+        _check_int("cover_max_tries", self.cover_max_tries, 1)
+        _check_range("phi", self.phi, 0.0, math.inf)
+        _check_range("rho", self.rho, 0.0, math.inf)
+        _check_int("timeout", self.timeout, 1)
+        if self.tcs_time_base not in TCS_TIME_BASES:
+            raise ValueError(
+                f"tcs_time_base must be one of {TCS_TIME_BASES}, got {self.tcs_time_base!r}"
+            )
+
+    @property
+    def eps0_abs(self) -> float:
+        """Absolute accuracy threshold (SPEC 8.1)."""
+        return self.eps0 * self.reward_scale if self.eps0_relative else self.eps0
+
+    @property
+    def n_outputs(self) -> int:
+        """out1, out2 and the don't-match neuron (SPEC 2.1)."""
+        return 3
+
+    def replace(self, **changes) -> XCSFConfig:
+        return dataclasses.replace(self, **changes)
