@@ -1,0 +1,47 @@
+"""JAX environments of [P] behind gymnax's contract: `env, params = envs.make(name)`.
+
+Adding an environment is one `REGISTRY` entry: a name and a zero-argument factory returning the env,
+whose `default_params` `make` hands back.
+"""
+
+from collections.abc import Callable
+from typing import Any
+
+from envs.base import Environment
+from envs.gridworld import GridParams, GridState, GridWorld, optimal_steps
+from envs.mountain_car import MountainCar, MountainCarParams, MountainCarState
+
+REGISTRY: dict[str, Callable[[], Environment]] = {
+    "gridworld": GridWorld,
+    # SPEC 5.3: [P]'s step 0.005; the cap must exceed the 380-move worst case.
+    "gridworld-small-step": lambda: GridWorld(GridParams(step=0.005, max_steps=2000)),
+    "mountain-car": MountainCar,
+}
+
+
+def known() -> tuple[str, ...]:
+    """The names `make` accepts, sorted."""
+    return tuple(sorted(REGISTRY))
+
+
+def make(name: str) -> tuple[Environment, Any]:
+    """Host side: `(env, default_params)` for a registered name; the params are validated."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown environment {name!r}; known: {', '.join(known())}")
+    env = REGISTRY[name]()
+    return env, env.default_params
+
+
+__all__ = [
+    "REGISTRY",
+    "Environment",
+    "GridParams",
+    "GridState",
+    "GridWorld",
+    "MountainCar",
+    "MountainCarParams",
+    "MountainCarState",
+    "known",
+    "make",
+    "optimal_steps",
+]
