@@ -11,11 +11,20 @@ from envs.base import Environment
 from envs.gridworld import GridParams, GridState, GridWorld, optimal_steps
 from envs.mountain_car import MountainCar, MountainCarParams, MountainCarState
 
+
+def _khepera() -> Environment:
+    # Imported on demand: MuJoCo MJX is heavy to import and only the Khepera env needs it.
+    from envs.khepera import KheperaEnv
+
+    return KheperaEnv()
+
+
 REGISTRY: dict[str, Callable[[], Environment]] = {
     "gridworld": GridWorld,
     # SPEC 5.3: [P]'s step 0.005; the cap must exceed the 380-move worst case.
     "gridworld-small-step": lambda: GridWorld(GridParams(step=0.005, max_steps=2000)),
     "mountain-car": MountainCar,
+    "khepera": _khepera,
 }
 
 

@@ -1,0 +1,512 @@
+"""Device side of N-XCSF: match sets with covering, the prediction array, action choice, the
+reinforcement update, deletion and offspring insertion, and the per-step kernel.
+
+Every function here is pure and jittable and acts on ONE seed's population; the runner
+(`jaxlcs.runner`) vmaps them over the seed axis. Host-side work (the GA's mutation operators) lives
+in `jaxlcs.ga`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxlcs import networks
+from jaxlcs.config import XCSFConfig
+from jaxlcs.population import Networks, Population, random_networks
+
+# SPEC 2.6: (out1, out2) codes (H,H)=0, (H,L)=1, (L,H)=2, (L,L)=3 -> environment action index.
+DECODE_TABLES: dict[str, tuple[int, ...]] = {
+    "gridworld": (0, 1, 2, 3),  # N, E, S, W
+    "gridworld-small-step": (0, 1, 2, 3),
+    "mountain-car": (2, 1, 1, 0),  # +1 (gym 2), 0 (gym 1), 0, -1 (gym 0)
+    "khepera": (0, 1, 2, 0),  # forward, right, left, forward [A]
+}
+
+EXPLORE, EXPLOIT, PROBE = 0, 1, 2
+
+
+def decode_table(env_name: str) -> jax.Array:
+    """The SPEC 2.6 decode table of an environment as an int32 array [4]."""
+    if env_name not in DECODE_TABLES:
+        raise ValueError(f"no action decoding for env {env_name!r}; known: {sorted(DECODE_TABLES)}")
+    return jnp.asarray(DECODE_TABLES[env_name], jnp.int32)
+
+
+# --------------------------------------------------------------------------------------------
+# Networks -> match and action
+
+
+def evaluate(net: Networks, x: jax.Array, config: XCSFConfig, n_inputs: int) -> jax.Array:
+    """High bits [C, 3] of every network on input x [I], membranes fresh (non-TCS, SPEC 2.7)."""
+    n = net.node_alive.shape[0]
+    state = networks.initial_state(config.net, n, n_inputs, config)
+    high, _ = networks.evaluate(config.net, net, x, state, config)
+    return high
+
+
+def match_and_act(
+    net: Networks, alive: jax.Array, x: jax.Array, table: jax.Array, config: XCSFConfig
+) -> tuple[jax.Array, jax.Array]:
+    """Match mask [C] and advocated env action [C] on x (SPEC 1.2, 2.6)."""
+    high = evaluate(net, x, config, x.shape[-1])
+    return alive & networks.matches(high), table[networks.decode(high)]
+
+
+# --------------------------------------------------------------------------------------------
+# Prediction and action choice
+
+
+def predict(pred_w: jax.Array, x: jax.Array, x0: float) -> jax.Array:
+    """Computed prediction p(s) = w0*x0 + sum_i w_i s_i [C] (eq. 1, SPEC 1.4)."""
+    xt = jnp.concatenate([jnp.full((1,), x0, pred_w.dtype), x.astype(pred_w.dtype)])
+    return pred_w @ xt
+
+
+def prediction_array(
+    p: jax.Array, fitness: jax.Array, match: jax.Array, act: jax.Array, n_actions: int
+) -> tuple[jax.Array, jax.Array]:
+    """Fitness-weighted prediction array PA [A] and which actions have advocates [A] (SPEC 1.5)."""
+    onehot = (act[:, None] == jnp.arange(n_actions)) & match[:, None]
+    num = jnp.sum(jnp.where(onehot, (p * fitness)[:, None], 0.0), axis=0)
+    den = jnp.sum(jnp.where(onehot, fitness[:, None], 0.0), axis=0)
+    present = jnp.any(onehot, axis=0)
+    return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0), present
+
+
+def choose_action(
+    key: jax.Array, pa: jax.Array, present: jax.Array, explore: jax.Array
+) -> jax.Array:
+    """Explore: roulette on max(PA, 0), uniform if all are 0 (SPEC 1.6 [A]). Exploit: argmax PA
+    with random tie-breaking. Only actions with advocates are eligible."""
+    k_roulette, k_tie = jax.random.split(key)
+    w = jnp.where(present, jnp.maximum(pa, 0.0), 0.0)
+    w = jnp.where(jnp.sum(w) > 0, w, present.astype(w.dtype))
+    roulette = jax.random.categorical(k_roulette, jnp.log(w))
+    best = jnp.max(jnp.where(present, pa, -jnp.inf))
+    ties = present & (pa == best)
+    greedy = jax.random.categorical(k_tie, jnp.where(ties, 0.0, -jnp.inf))
+    return jnp.where(explore, roulette, greedy).astype(jnp.int32)
+
+
+def max_prediction(pa: jax.Array, present: jax.Array) -> jax.Array:
+    """max over actions with advocates of PA (the bootstrap term of the payoff)."""
+    return jnp.max(jnp.where(present, pa, -jnp.inf))
+
+
+# --------------------------------------------------------------------------------------------
+# Reinforcement (SPEC 1.9-1.11)
+
+
+def update_set(
+    pop: Population, in_set: jax.Array, x: jax.Array, payoff: jax.Array, config: XCSFConfig
+) -> Population:
+    """Update the classifiers of the set mask [C] with payoff P, predictions taken at x.
+
+    Order [BW]: exp, NLMS weights, error (against the updated prediction, as [BW] updates p before
+    eps), action-set size, then fitness. MAM: while exp < 1/beta, eps and as use 1/exp.
+    """
+    f32 = pop.error.dtype
+    exp = jnp.where(in_set, pop.exp + 1.0, pop.exp)
+    xt = jnp.concatenate([jnp.full((1,), config.x0, f32), x.astype(f32)])
+    p_old = pop.pred_w @ xt
+    # SPEC 1.10 NLMS: w <- w + eta (P - p) x~ / |x~|^2
+    step = config.eta * (payoff - p_old) / jnp.dot(xt, xt)
+    pred_w = jnp.where(in_set[:, None], pop.pred_w + step[:, None] * xt[None, :], pop.pred_w)
+    p_new = pred_w @ xt
+    rate = jnp.where(exp < 1.0 / config.beta, 1.0 / jnp.maximum(exp, 1.0), config.beta)
+    error = jnp.where(in_set, pop.error + rate * (jnp.abs(payoff - p_new) - pop.error), pop.error)
+    set_num = jnp.sum(jnp.where(in_set, pop.num, 0)).astype(f32)
+    as_size = jnp.where(in_set, pop.as_size + rate * (set_num - pop.as_size), pop.as_size)
+    # SPEC 1.11 accuracy and relative accuracy
+    eps0 = config.eps0_abs
+    kappa = jnp.where(
+        error < eps0, 1.0, config.alpha * jnp.power(jnp.maximum(error, eps0) / eps0, -config.nu)
+    )
+    kn = jnp.where(in_set, kappa * pop.num, 0.0)
+    total = jnp.sum(kn)
+    rel = kn / jnp.where(total > 0, total, 1.0)
+    fitness = jnp.where(in_set, pop.fitness + config.beta * (rel - pop.fitness), pop.fitness)
+    return pop.replace(
+        exp=exp, pred_w=pred_w, error=error, as_size=as_size, fitness=fitness.astype(f32)
+    )
+
+
+def ga_due(pop: Population, in_set: jax.Array, t: jax.Array, theta_ga: float) -> jax.Array:
+    """SPEC 1.12: t - (numerosity-weighted mean ts of the set) > theta_GA, for a non-empty set."""
+    num = jnp.where(in_set, pop.num, 0).astype(pop.ts.dtype)
+    total = jnp.sum(num)
+    mean_ts = jnp.sum(num * pop.ts) / jnp.where(total > 0, total, 1.0)
+    return (total > 0) & (t - mean_ts > theta_ga)
+
+
+def select_parents(key: jax.Array, fitness: jax.Array, in_set: jax.Array) -> jax.Array:
+    """Two independent fitness-roulette picks from the set (SPEC 1.13): indices [2]."""
+    w = jnp.where(in_set, fitness, 0.0)
+    w = jnp.where(jnp.sum(w) > 0, w, in_set.astype(w.dtype))
+    return jax.random.categorical(key, jnp.log(w), shape=(2,)).astype(jnp.int32)
+
+
+# --------------------------------------------------------------------------------------------
+# Deletion and insertion (SPEC 1.3, 1.15, 1.16)
+
+
+def deletion_votes(pop: Population, config: XCSFConfig) -> jax.Array:
+    """Deletion vote [C] (SPEC 1.16): as*num, times Fbar/(F/num) for experienced, unfit ones."""
+    num = pop.num.astype(pop.fitness.dtype)
+    total_num = jnp.sum(jnp.where(pop.alive, num, 0.0))
+    fbar = jnp.sum(jnp.where(pop.alive, pop.fitness, 0.0)) / jnp.maximum(total_num, 1.0)
+    # A fitness of 0 gets a large finite vote, as in the host reference `ga.deletion_votes`.
+    micro = jnp.maximum(pop.fitness / jnp.maximum(num, 1.0), jnp.finfo(jnp.float32).tiny)
+    vote = pop.as_size * num
+    low = (pop.exp > config.theta_del) & (micro < config.delta * fbar)
+    vote = jnp.where(low, vote * fbar / micro, vote)
+    return jnp.where(pop.alive, vote, 0.0)
+
+
+def delete_until_full(
+    pop: Population, key: jax.Array, n_max: int, config: XCSFConfig
+) -> Population:
+    """Delete micro-classifiers by roulette on the vote while sum(num) > N (SPEC 1.16)."""
+
+    def over(carry):
+        p, _ = carry
+        return jnp.sum(p.num) > n_max
+
+    def delete_one(carry):
+        p, k = carry
+        k, sub = jax.random.split(k)
+        votes = deletion_votes(p, config)
+        # A zero vote (as = 0) must still be deletable when it is all that is left.
+        w = jnp.where(jnp.sum(votes) > 0, votes, p.alive.astype(votes.dtype))
+        i = jax.random.categorical(sub, jnp.log(w))
+        num = p.num.at[i].add(-1)
+        return p.replace(num=num, alive=p.alive & (num > 0)), k
+
+    pop, _ = jax.lax.while_loop(over, delete_one, (pop, key))
+    return pop
+
+
+def first_free(alive: jax.Array) -> jax.Array:
+    """Index of the first empty slot (the capacity guarantees one; SPEC 1.3, 1.16)."""
+    return jnp.argmin(alive).astype(jnp.int32)
+
+
+def write_row(
+    pop: Population,
+    i: jax.Array,
+    net_row: Networks,
+    rates_row: jax.Array,
+    pred_w_row: jax.Array,
+    error: jax.Array,
+    fitness: jax.Array,
+    as_size: jax.Array,
+    ts: jax.Array,
+) -> Population:
+    """Place a new classifier (num 1, exp 0) in slot i. An index >= capacity writes nothing, so
+    callers skip a write with `jnp.where(ok, slot, capacity)` instead of selecting whole arrays."""
+
+    def put(a, v):
+        return a.at[i].set(v, mode="drop")
+
+    return pop.replace(
+        net=jax.tree.map(put, pop.net, net_row),
+        rates=put(pop.rates, rates_row),
+        pred_w=put(pop.pred_w, pred_w_row),
+        error=put(pop.error, error),
+        fitness=put(pop.fitness, fitness),
+        exp=put(pop.exp, 0.0),
+        ts=put(pop.ts, ts),
+        as_size=put(pop.as_size, as_size),
+        num=put(pop.num, 1),
+        alive=put(pop.alive, True),
+    )
+
+
+def find_identical(pop: Population, net_row: Networks, rates_row: jax.Array | None) -> jax.Array:
+    """Index of an alive classifier whose network (and rates, if given) equals the row, else -1
+    (SPEC 1.15). Networks are kept canonical, so element-wise equality is network equality."""
+
+    def same(a, r):
+        return jnp.all((a == r).reshape(a.shape[0], -1), axis=1)
+
+    eq = pop.alive
+    for a, r in zip(jax.tree.leaves(pop.net), jax.tree.leaves(net_row), strict=True):
+        eq = eq & same(a, r)
+    if rates_row is not None:
+        eq = eq & same(pop.rates, rates_row)
+    return jnp.where(jnp.any(eq), jnp.argmax(eq), -1).astype(jnp.int32)
+
+
+def cover(
+    pop: Population,
+    key: jax.Array,
+    x: jax.Array,
+    match: jax.Array,
+    act: jax.Array,
+    t: jax.Array,
+    table: jax.Array,
+    n_actions: int,
+    config: XCSFConfig,
+) -> tuple[Population, jax.Array, jax.Array, jax.Array]:
+    """Covering (SPEC 1.3): for each action without an advocate in [M], generate random networks in
+    batches of `cover_batch` until one matches x and advocates it; insert it into [P] and [M], then
+    delete while sum(num) > N. Returns (pop, match, act, failed) where failed is True if
+    `cover_max_tries` candidates did not fill every action."""
+    n_inputs = x.shape[-1]
+    batch = config.cover_batch
+    max_rounds = max(1, -(-config.cover_max_tries // batch))
+    f32 = pop.error.dtype
+
+    def missing(match, act, alive):
+        adv = (act[:, None] == jnp.arange(n_actions)) & (match & alive)[:, None]
+        return ~jnp.any(adv, axis=0)
+
+    def cond(carry):
+        p, m, a, _, rounds = carry
+        return jnp.any(missing(m, a, p.alive)) & (rounds < max_rounds)
+
+    def body(carry):
+        p, m, a, k, rounds = carry
+        k, k_net, k_del = jax.random.split(k, 3)
+        cand, cand_rates = random_networks(k_net, batch, config, n_inputs)
+        c_match, c_act = match_and_act(cand, jnp.ones((batch,), bool), x, table, config)
+        need = missing(m, a, p.alive)
+        for action in range(n_actions):
+            good = c_match & (c_act == action)
+            ok = need[action] & jnp.any(good)
+            j = jnp.argmax(good)
+            slot = jnp.where(ok, first_free(p.alive), p.capacity)
+            row = jax.tree.map(lambda leaf, j=j: leaf[j], cand)
+            p = write_row(
+                p,
+                slot,
+                row,
+                cand_rates[j],
+                jnp.zeros(p.pred_w.shape[-1], f32),
+                jnp.asarray(config.error_init, f32),
+                jnp.asarray(config.fitness_init, f32),
+                jnp.asarray(1.0, f32),
+                t,
+            )
+            m = m.at[slot].set(True, mode="drop")
+            a = a.at[slot].set(action, mode="drop")
+        p = delete_until_full(p, k_del, config.N, config)
+        return p, m & p.alive, a, k, rounds + 1
+
+    pop, match, act, _, _ = jax.lax.while_loop(cond, body, (pop, match, act, key, 0))
+    return pop, match, act, jnp.any(missing(match, act, pop.alive))
+
+
+# --------------------------------------------------------------------------------------------
+# The per-step kernel
+
+
+@struct.dataclass
+class SeedState:
+    """One seed's learner and environment state, carried between steps (device side).
+
+    prev_mask: [C] the previous action set [A]-1; prev_x: [I] its state; prev_r: its reward.
+    mode: trial type (EXPLORE, EXPLOIT, PROBE); trial_steps: moves in the current trial;
+    trial_opt: optimal moves from the trial's start (-1 where the env has no optimum).
+    t: the GA clock, one tick per reinforcement event (SPEC 1.12).
+    """
+
+    pop: Population
+    env_state: object
+    obs: jax.Array
+    key: jax.Array
+    mode: jax.Array
+    trial_steps: jax.Array
+    trial_opt: jax.Array
+    prev_mask: jax.Array
+    prev_x: jax.Array
+    prev_r: jax.Array
+    has_prev: jax.Array
+    t: jax.Array
+
+
+@struct.dataclass
+class StepOut:
+    """What the host needs after a step, all small: per seed scalars and index pairs.
+
+    ga: [2] whether the GA runs on ([A]-1, [A]); parents: [2, 2] their parent indices.
+    """
+
+    done: jax.Array
+    goal: jax.Array
+    mode: jax.Array
+    steps: jax.Array
+    opt: jax.Array
+    ga: jax.Array
+    parents: jax.Array
+    cover_failed: jax.Array
+
+
+class Kernels:
+    """The jittable per-seed functions of one (environment, config) pair.
+
+    `env` follows envs' gymnax contract; probes use `env.reset_probe` and `env.optimal_steps`
+    when `probes` is True (SPEC 1.1).
+    """
+
+    def __init__(self, env, env_params, env_name: str, config: XCSFConfig, probes: bool):
+        if config.tcs:
+            raise ValueError("tcs=True is not supported by this engine yet (see the TCS issue)")
+        self.env = env
+        self.env_params = env_params
+        self.config = config
+        self.probes = probes and hasattr(env, "reset_probe")
+        self.table = decode_table(env_name)
+        self.n_actions = env.num_actions
+        self.n_inputs = env.obs_size
+
+    def next_mode(self, mode: jax.Array) -> jax.Array:
+        if self.probes:
+            return (mode + 1) % 3
+        return (mode + 1) % 2
+
+    def _reset(self, key: jax.Array, mode: jax.Array):
+        obs, state = self.env.reset(key, self.env_params)
+        if self.probes:
+            p_obs, p_state = self.env.reset_probe(key, self.env_params)
+            is_probe = mode == PROBE
+            obs = jnp.where(is_probe, p_obs, obs)
+            state = jax.tree.map(lambda a, b: jnp.where(is_probe, a, b), p_state, state)
+        if hasattr(self.env, "optimal_steps"):
+            opt = self.env.optimal_steps(state.pos, self.env_params).astype(jnp.int32)
+        else:
+            opt = jnp.asarray(-1, jnp.int32)
+        return obs, state, opt
+
+    def init(self, key: jax.Array, pop: Population) -> SeedState:
+        """A seed's state at the start of its first (explore) trial."""
+        key, k_reset = jax.random.split(key)
+        mode = jnp.asarray(EXPLORE, jnp.int32)
+        obs, env_state, opt = self._reset(k_reset, mode)
+        c = pop.capacity
+        return SeedState(
+            pop=pop,
+            env_state=env_state,
+            obs=obs,
+            key=key,
+            mode=mode,
+            trial_steps=jnp.asarray(0, jnp.int32),
+            trial_opt=opt,
+            prev_mask=jnp.zeros((c,), bool),
+            prev_x=jnp.zeros_like(obs),
+            prev_r=jnp.asarray(0.0, jnp.float32),
+            has_prev=jnp.asarray(False),
+            t=jnp.asarray(0.0, jnp.float32),
+        )
+
+    def step(self, s: SeedState) -> tuple[SeedState, StepOut]:
+        """One environment step of the multistep loop in [BW]'s order (SPEC 1.8).
+
+        Form [M] (covering as needed), choose the action, form [A]; update [A]-1 with
+        r + gamma max PA; act; at the goal update [A] with r. The GA's triggers and parents are
+        returned for the host; the GA itself runs there after this step.
+        """
+        cfg = self.config
+        key, k_cover, k_act, k_env, k_reset, k_p1, k_p2 = jax.random.split(s.key, 7)
+        pop = s.pop
+        x = s.obs
+        match, act = match_and_act(pop.net, pop.alive, x, self.table, cfg)
+        pop, match, act, cover_failed = cover(
+            pop, k_cover, x, match, act, s.t, self.table, self.n_actions, cfg
+        )
+        prev_mask = s.prev_mask & pop.alive
+        p = predict(pop.pred_w, x, cfg.x0)
+        pa, present = prediction_array(p, pop.fitness, match, act, self.n_actions)
+        explore = s.mode == EXPLORE
+        learn = s.mode != PROBE
+        action = choose_action(k_act, pa, present, explore)
+        aset = match & (act == action)
+
+        # [A]-1 gets r-1 + gamma max PA (SPEC 1.8 step 2); probes never learn (SPEC 1.1).
+        do_prev = s.has_prev & learn & jnp.any(prev_mask)
+        payoff = s.prev_r + cfg.gamma * max_prediction(pa, present)
+        pop = update_set(pop, prev_mask & do_prev, s.prev_x, payoff, cfg)
+        t = s.t + do_prev.astype(s.t.dtype)
+        ga_prev = do_prev & explore & ga_due(pop, prev_mask, t, cfg.theta_ga)
+        pop = pop.replace(ts=jnp.where(prev_mask & ga_prev, t, pop.ts))
+        parents_prev = select_parents(k_p1, pop.fitness, prev_mask)
+
+        obs2, env_state2, reward, done, info = self.env.step(
+            k_env, s.env_state, action, self.env_params
+        )
+        goal = done & ~info["truncated"]
+        # At the goal [A] gets P = r (SPEC 1.8 step 3).
+        do_final = goal & learn
+        pop = update_set(pop, aset & do_final, x, reward, cfg)
+        t = t + do_final.astype(t.dtype)
+        ga_final = do_final & explore & ga_due(pop, aset, t, cfg.theta_ga)
+        pop = pop.replace(ts=jnp.where(aset & ga_final, t, pop.ts))
+        parents_final = select_parents(k_p2, pop.fitness, aset)
+
+        steps = s.trial_steps + 1
+        mode_next = jnp.where(done, self.next_mode(s.mode), s.mode)
+        r_obs, r_state, r_opt = self._reset(k_reset, mode_next)
+        new = SeedState(
+            pop=pop,
+            env_state=jax.tree.map(lambda a, b: jnp.where(done, a, b), r_state, env_state2),
+            obs=jnp.where(done, r_obs, obs2),
+            key=key,
+            mode=mode_next,
+            trial_steps=jnp.where(done, 0, steps),
+            trial_opt=jnp.where(done, r_opt, s.trial_opt),
+            prev_mask=aset & ~done,
+            prev_x=x,
+            prev_r=reward.astype(jnp.float32),
+            has_prev=~done,
+            t=t,
+        )
+        out = StepOut(
+            done=done,
+            goal=goal,
+            mode=s.mode,
+            steps=steps,
+            opt=s.trial_opt,
+            ga=jnp.stack([ga_prev, ga_final]),
+            parents=jnp.stack([parents_prev, parents_final]),
+            cover_failed=cover_failed,
+        )
+        return new, out
+
+
+def insert_offspring(
+    pop: Population,
+    key: jax.Array,
+    net_rows: Networks,
+    rates_rows: jax.Array,
+    pred_w_rows: jax.Array,
+    params: jax.Array,
+    valid: jax.Array,
+    config: XCSFConfig,
+    merge_rates: bool,
+) -> Population:
+    """Insert GA offspring for one seed (SPEC 1.14-1.16, 3.6), in events of two.
+
+    net_rows etc.: [E, 2, ...] offspring of E GA events; params: [E, 2, 4] (error, fitness, as, ts);
+    valid: [E, 2]. An offspring whose network equals an alive classifier's increments that
+    classifier's numerosity; otherwise it takes a free slot. After each event's pair, delete
+    while sum(num) > N.
+    """
+    n_events = valid.shape[0]
+    for e in range(n_events):
+        for j in range(2):
+            row = jax.tree.map(lambda leaf, e=e, j=j: leaf[e, j], net_rows)
+            rates = rates_rows[e, j]
+            same = find_identical(pop, row, rates if merge_rates else None)
+            ok = valid[e, j]
+            cap = pop.capacity
+            pop = pop.replace(
+                num=pop.num.at[jnp.where(ok & (same >= 0), same, cap)].add(1, mode="drop")
+            )
+            slot = jnp.where(ok & (same < 0), first_free(pop.alive), cap)
+            err, fit, as_size, ts = (params[e, j, k] for k in range(4))
+            pop = write_row(pop, slot, row, rates, pred_w_rows[e, j], err, fit, as_size, ts)
+        key, sub = jax.random.split(key)
+        pop = delete_until_full(pop, sub, config.N, config)
+    return pop

@@ -1,0 +1,191 @@
+"""Device-side N-XCSF pieces against hand-computed values and the host references."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxlcs import ga, xcsf
+from jaxlcs.config import XCSFConfig
+from jaxlcs.population import empty, legal_links, live_links, random_networks
+
+
+def _pop_with(n: int, config: XCSFConfig, n_inputs: int = 2, n_actions: int = 4, seed: int = 0):
+    """A population whose first n slots hold random alive classifiers of numerosity 1."""
+    pop = empty(config, n_inputs, n_actions)
+    net, rates = random_networks(jax.random.PRNGKey(seed), n, config, n_inputs)
+    put = lambda a, r: a.at[:n].set(r)  # noqa: E731
+    return pop.replace(
+        net=jax.tree.map(put, pop.net, net),
+        rates=put(pop.rates, rates),
+        num=put(pop.num, jnp.ones(n, jnp.int32)),
+        alive=put(pop.alive, jnp.ones(n, bool)),
+        fitness=put(pop.fitness, jnp.full(n, 0.01)),
+        as_size=put(pop.as_size, jnp.ones(n)),
+    )
+
+
+def test_update_set_matches_hand_computation():
+    cfg = XCSFConfig(net="mlp", N=10)
+    pop = _pop_with(3, cfg)
+    pop = pop.replace(num=pop.num.at[1].set(2))
+    in_set = jnp.zeros(pop.capacity, bool).at[jnp.array([0, 1])].set(True)
+    x = jnp.array([0.5, 0.2])
+    new = xcsf.update_set(pop, in_set, x, jnp.float32(1000.0), cfg)
+    # By hand: exp 0 -> 1; p = 0; x~ = (1, .5, .2), |x~|^2 = 1.29; w = .2 * 1000 * x~ / 1.29, so the
+    # new prediction is .2 * 1000 = 200. MAM rate 1/exp = 1: eps = |1000 - 200| = 800 and as = the
+    # set's numerosity 1 + 2 = 3. kappa equal for both (same error), so kappa' = num / 3.
+    xt = np.array([1.0, 0.5, 0.2])
+    np.testing.assert_allclose(new.pred_w[0], 0.2 * 1000 * xt / 1.29, rtol=1e-5)
+    np.testing.assert_allclose(new.exp[:3], [1, 1, 0])
+    np.testing.assert_allclose(new.error[:2], [800, 800], rtol=1e-5)
+    np.testing.assert_allclose(new.as_size[:3], [3, 3, 1], rtol=1e-6)
+    np.testing.assert_allclose(new.fitness[0], 0.01 + 0.2 * (1 / 3 - 0.01), rtol=1e-5)
+    np.testing.assert_allclose(new.fitness[1], 0.01 + 0.2 * (2 / 3 - 0.01), rtol=1e-5)
+    assert float(new.fitness[2]) == pytest.approx(0.01)  # not in the set
+    np.testing.assert_array_equal(new.pred_w[2], 0.0)
+
+
+def test_update_set_uses_beta_after_mam_and_accuracy_threshold():
+    cfg = XCSFConfig(net="mlp", N=10)
+    pop = _pop_with(1, cfg)
+    pop = pop.replace(
+        exp=pop.exp.at[0].set(10.0),
+        error=pop.error.at[0].set(4.0),
+        pred_w=pop.pred_w.at[0].set(jnp.array([100.0, 0.0, 0.0])),
+        fitness=pop.fitness.at[0].set(0.5),
+        as_size=pop.as_size.at[0].set(2.0),
+    )
+    in_set = jnp.zeros(pop.capacity, bool).at[0].set(True)
+    new = xcsf.update_set(pop, in_set, jnp.array([0.0, 0.0]), jnp.float32(101.0), cfg)
+    # x~ = (1, 0, 0): p 100 -> 100 + .2 * 1 = 100.2; eps = 4 + .2 (|101 - 100.2| - 4) = 3.36 < 5,
+    # so kappa = 1 and kappa' = 1: F = .5 + .2 (1 - .5) = .6; as = 2 + .2 (1 - 2) = 1.8.
+    np.testing.assert_allclose(new.pred_w[0, 0], 100.2, rtol=1e-6)
+    np.testing.assert_allclose(new.error[0], 3.36, rtol=1e-5)
+    np.testing.assert_allclose(new.fitness[0], 0.6, rtol=1e-6)
+    np.testing.assert_allclose(new.as_size[0], 1.8, rtol=1e-6)
+
+
+def test_prediction_array_and_action_choice():
+    p = jnp.array([10.0, 30.0, 5.0, 100.0, 7.0])
+    f = jnp.array([1.0, 3.0, 1.0, 1.0, 2.0])
+    match = jnp.array([True, True, True, False, True])
+    act = jnp.array([0, 0, 2, 1, 3])
+    pa, present = xcsf.prediction_array(p, f, match, act, 4)
+    np.testing.assert_allclose(pa, [(10 + 90) / 4, 0.0, 5.0, 7.0], rtol=1e-6)
+    np.testing.assert_array_equal(present, [True, False, True, True])
+    keys = jax.random.split(jax.random.PRNGKey(0), 4000)
+    greedy = jax.vmap(lambda k: xcsf.choose_action(k, pa, present, jnp.bool_(False)))(keys)
+    assert set(np.asarray(greedy).tolist()) == {0}
+    rou = np.asarray(jax.vmap(lambda k: xcsf.choose_action(k, pa, present, jnp.bool_(True)))(keys))
+    freq = np.bincount(rou, minlength=4) / rou.size
+    expect = np.array([25.0, 0.0, 5.0, 7.0]) / 37.0
+    tol = 5 * np.sqrt(expect * (1 - expect) / rou.size) + 1e-9
+    assert np.all(np.abs(freq - expect) <= tol), (freq, expect)
+    # Ties in exploit are broken at random among the tied actions only.
+    tie_pa = jnp.array([3.0, 3.0, 1.0, 3.0])
+    tie = np.asarray(
+        jax.vmap(lambda k: xcsf.choose_action(k, tie_pa, jnp.ones(4, bool), jnp.bool_(False)))(keys)
+    )
+    counts = np.bincount(tie, minlength=4)
+    assert counts[2] == 0 and min(counts[[0, 1, 3]]) > 1100
+
+
+def test_deletion_votes_match_host_reference():
+    cfg = XCSFConfig(net="snn", N=10)
+    pop = _pop_with(6, cfg)
+    rng = np.random.default_rng(3)
+    pop = pop.replace(
+        as_size=pop.as_size.at[:6].set(jnp.asarray(rng.uniform(1, 5, 6), jnp.float32)),
+        num=pop.num.at[:6].set(jnp.array([1, 2, 1, 3, 1, 1], jnp.int32)),
+        fitness=pop.fitness.at[:6].set(jnp.array([0.5, 0.001, 0.2, 0.9, 0.0001, 0.3])),
+        exp=pop.exp.at[:6].set(jnp.array([100.0, 100, 10, 100, 100, 60])),
+    )
+    host = ga.deletion_votes(
+        np.asarray(pop.as_size),
+        np.asarray(pop.num),
+        np.asarray(pop.fitness),
+        np.asarray(pop.exp),
+        np.asarray(pop.alive),
+        cfg.theta_del,
+        cfg.delta,
+    )
+    np.testing.assert_allclose(xcsf.deletion_votes(pop, cfg), host, rtol=1e-5)
+
+
+def test_delete_until_full_bounds_numerosity():
+    cfg = XCSFConfig(net="mlp", N=5)
+    pop = _pop_with(7, cfg, n_actions=4)  # capacity 9, sum num 7 > N
+    out = xcsf.delete_until_full(pop, jax.random.PRNGKey(1), cfg.N, cfg)
+    assert int(out.num.sum()) == 5
+    np.testing.assert_array_equal(out.alive, out.num > 0)
+
+
+@pytest.mark.parametrize("net", ["snn", "mlp"])
+def test_cover_fills_every_action_with_matching_advocates(net):
+    cfg = XCSFConfig(net=net, N=20)
+    pop = empty(cfg, 2, 4)
+    x = jnp.array([0.3, 0.7])
+    table = xcsf.decode_table("gridworld")
+    match, act = xcsf.match_and_act(pop.net, pop.alive, x, table, cfg)
+    pop, match, act, failed = xcsf.cover(
+        pop, jax.random.PRNGKey(0), x, match, act, jnp.float32(0), table, 4, cfg
+    )
+    assert not bool(failed)
+    assert set(np.asarray(act)[np.asarray(match)].tolist()) == {0, 1, 2, 3}
+    # The inserted classifiers really match x and advocate what [M] says (re-evaluated).
+    m2, a2 = xcsf.match_and_act(pop.net, pop.alive, x, table, cfg)
+    np.testing.assert_array_equal(m2, match)
+    np.testing.assert_array_equal(np.asarray(a2)[np.asarray(m2)], np.asarray(act)[np.asarray(m2)])
+    assert int(pop.num.sum()) == 4 and np.all(
+        np.asarray(pop.fitness)[np.asarray(pop.alive)] == 0.01
+    )
+
+
+def test_cover_reports_failure_when_tries_run_out():
+    # One candidate network advocates one action at most, so with a single try of one candidate
+    # at least three of the four actions stay uncovered.
+    cfg = XCSFConfig(net="mlp", N=20, cover_batch=1, cover_max_tries=1)
+    pop = empty(cfg, 2, 4)
+    x = jnp.array([0.3, 0.7])
+    table = xcsf.decode_table("gridworld")
+    match, act = xcsf.match_and_act(pop.net, pop.alive, x, table, cfg)
+    *_, failed = xcsf.cover(
+        pop, jax.random.PRNGKey(0), x, match, act, jnp.float32(0), table, 4, cfg
+    )
+    assert bool(failed)
+
+
+def test_insert_offspring_merges_identical_and_inserts_new():
+    cfg = XCSFConfig(net="snn", N=8)
+    pop = _pop_with(4, cfg)
+    net_rows = jax.tree.map(lambda a: jnp.stack([a[jnp.array([1, 2])]]), pop.net)
+    # Offspring 0: an exact copy of classifier 1 -> merges. Offspring 1: classifier 2 with one
+    # weight changed -> a new macroclassifier.
+    w = net_rows.weights.at[0, 1, 0, 0].set(0.123)
+    en = net_rows.enabled.at[0, 1, 0, 0].set(True)
+    net_rows = net_rows.replace(weights=w, enabled=en)
+    rates = jnp.stack([pop.rates[jnp.array([1, 2])]])
+    pred_w = jnp.zeros((1, 2, 3))
+    params = jnp.tile(jnp.array([0.0, 0.001, 1.0, 5.0]), (1, 2, 1))
+    valid = jnp.ones((1, 2), bool)
+    out = xcsf.insert_offspring(
+        pop, jax.random.PRNGKey(0), net_rows, rates, pred_w, params, valid, cfg, False
+    )
+    np.testing.assert_array_equal(np.asarray(out.num)[:6], [1, 2, 1, 1, 1, 0])
+    assert float(out.net.weights[4, 0, 0]) == pytest.approx(0.123)
+    assert float(out.ts[4]) == 5.0 and float(out.fitness[4]) == pytest.approx(0.001)
+
+
+def test_random_networks_respect_layout():
+    for net in ("snn", "mlp"):
+        cfg = XCSFConfig(net=net, N=10, initial_hidden=3, max_hidden=5, birth_link_p=0.5)
+        nets, rates = random_networks(jax.random.PRNGKey(2), 64, cfg, 2)
+        live = live_links(jnp.asarray(legal_links(net, 2, 5)), nets.node_alive, 2)
+        assert not np.any(np.asarray(nets.enabled & ~live))
+        assert np.all(np.asarray(nets.weights)[~np.asarray(nets.enabled)] == 0)
+        assert np.all(np.asarray(nets.node_alive.sum(-1)) == 3)
+        r = np.asarray(rates)
+        assert np.all((r > 0) & (r <= 1))
+        if net == "snn":
+            assert np.all(np.asarray(nets.weights) >= 0)
