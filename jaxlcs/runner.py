@@ -1,0 +1,397 @@
+"""Host side of a run: S seeds of N-XCSF stepped together, the GA's mutation on the host, curves,
+checkpoints.
+
+Each environment step is one jitted, seed-vmapped call of `xcsf.Kernels.step` (matching with
+covering, action choice, reinforcement, the environment step and trial resets). What it returns to
+the host is small (per-seed flags and parent indices). Only when a GA fires does the host gather the
+parents' rows, mutate them with `jaxlcs.ga` (numpy, one Generator per seed) and send the offspring
+back to a second jitted call that merges or inserts them and deletes (SPEC 1.14-1.16).
+
+Seeds finish their trial budget at different steps; a finished seed keeps stepping with the others
+(its results are already recorded and the host stops running its GA), so no whole-population
+select is paid to freeze it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import pickle
+import time
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+import envs
+from jaxlcs import ga, metrics, xcsf
+from jaxlcs.config import XCSFConfig
+from jaxlcs.population import empty, population_stats
+
+STAT_NAMES = (
+    "macroclassifiers",
+    "microclassifiers",
+    "connected",
+    "hidden",
+    "connectivity",
+    "mu",
+    "psi",
+    "omega",
+    "tau",
+)
+CHECKPOINT_VERSION = 1
+
+
+def _host_rng(seed: int) -> np.random.Generator:
+    """The GA's numpy Generator of a run seed (a stream apart from the device keys)."""
+    return np.random.default_rng([int(seed), 0x6A61786C])
+
+
+@dataclasses.dataclass(frozen=True)
+class _Compiled:
+    kernels: xcsf.Kernels
+    init: object
+    step: object
+    gather: object
+    insert: object
+    stats: object
+
+
+_COMPILED: dict = {}
+
+
+def _compiled(env_name: str, config: XCSFConfig, probes: bool, params) -> _Compiled:
+    """The jitted, seed-vmapped functions of one experiment, shared by every `Run` of it (so tests
+    and resumed runs compile once per process)."""
+    cache_key = (env_name, config, probes, repr(params))
+    if cache_key not in _COMPILED:
+        _COMPILED[cache_key] = _build(env_name, config, probes, params)
+    return _COMPILED[cache_key]
+
+
+def _build(env_name: str, config: XCSFConfig, probes: bool, params) -> _Compiled:
+    env, _ = envs.make(env_name)
+    k = xcsf.Kernels(env, params, env_name, config, probes)
+
+    def init_one(key):
+        return k.init(key, empty(config, k.n_inputs, k.n_actions))
+
+    def gather_one(pop, idx):
+        take = lambda a: a[idx]  # noqa: E731 - [2, 2] indices -> [2, 2, ...] rows
+        return {
+            "net": jax.tree.map(take, pop.net),
+            "rates": take(pop.rates),
+            "pred_w": take(pop.pred_w),
+            "error": take(pop.error),
+            "fitness": take(pop.fitness),
+            "num": take(pop.num),
+            "as_size": take(pop.as_size),
+        }
+
+    def insert_one(s, net_rows, rates, pred_w, params, valid):
+        key = jax.random.fold_in(s.key, 0x47A)
+        pop = xcsf.insert_offspring(
+            s.pop,
+            key,
+            net_rows,
+            rates,
+            pred_w,
+            params,
+            valid,
+            config,
+            config.merge_on == "genome",
+        )
+        return s.replace(pop=pop, prev_mask=s.prev_mask & pop.alive)
+
+    return _Compiled(
+        kernels=k,
+        init=jax.jit(jax.vmap(init_one)),
+        step=jax.jit(jax.vmap(k.step), donate_argnums=0),
+        gather=jax.jit(jax.vmap(gather_one)),
+        insert=jax.jit(jax.vmap(insert_one), donate_argnums=0),
+        stats=jax.jit(jax.vmap(lambda p: population_stats(p, config.net, k.n_inputs))),
+    )
+
+
+class Run:
+    """S seeds of one experiment (an environment and an `XCSFConfig`) run together.
+
+    n_trials counts explore + exploit trials per seed (the paper's 20000); with probes each
+    exploit trial is followed by a probe (SPEC 1.1), so a seed runs n_trials + n_trials // 2 trials.
+    Curves of the population's structure are recorded every `record_every` explore + exploit trials.
+    """
+
+    def __init__(
+        self,
+        env_name: str,
+        config: XCSFConfig,
+        seeds: Sequence[int],
+        n_trials: int,
+        record_every: int = 50,
+        probes: bool = True,
+        env_params=None,
+    ):
+        if not isinstance(config, XCSFConfig):
+            raise ValueError(f"config must be an XCSFConfig, got {type(config).__name__}")
+        if len(seeds) < 1:
+            raise ValueError("seeds must hold at least one seed")
+        if len(set(seeds)) != len(seeds):
+            raise ValueError(f"seeds must be distinct, got {list(seeds)}")
+        if not isinstance(n_trials, int) or n_trials < 2:
+            raise ValueError(f"n_trials must be an integer >= 2, got {n_trials!r}")
+        if not isinstance(record_every, int) or record_every < 1:
+            raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
+        env, default_params = envs.make(env_name)
+        params = default_params if env_params is None else env_params
+        env.validate_params(params)
+        self.env_name = env_name
+        self.env_params = params
+        self.config = config
+        self.seeds = [int(s) for s in seeds]
+        self.n_trials = n_trials
+        self.record_every = record_every
+        fns = _compiled(env_name, config, probes, params)
+        self.kernels = fns.kernels
+        self._init, self._step, self._gather, self._insert, self._stats = (
+            fns.init,
+            fns.step,
+            fns.gather,
+            fns.insert,
+            fns.stats,
+        )
+        self.probes = self.kernels.probes
+        self.n_inputs = env.obs_size
+        self.total_trials = n_trials + (n_trials // 2 if self.probes else 0)
+        keys = jnp.stack([jax.random.PRNGKey(s) for s in self.seeds])
+        self.state = self._init(keys)
+        self.rngs = [_host_rng(s) for s in self.seeds]
+        s_count = len(self.seeds)
+        self.trials_done = np.zeros(s_count, np.int64)  # all trial types
+        self.ee_done = np.zeros(s_count, np.int64)  # explore + exploit
+        self.steps_taken = 0
+        self.counters = {
+            name: np.zeros(s_count, np.int64)
+            for name in ("ga_events", "growth_refused", "removal_refused", "cover_failures")
+        }
+        self.curves: list[dict[str, list]] = [
+            {
+                "explore_steps": [],
+                "exploit_steps": [],
+                "probe_steps": [],
+                "probe_opt": [],
+                "probe_optimal": [],
+                "stats_trial": [],
+                **{n: [] for n in STAT_NAMES},
+            }
+            for _ in self.seeds
+        ]
+        self.wall_time = 0.0
+
+    # ---------------------------------------------------------------- stepping
+
+    @property
+    def finished(self) -> np.ndarray:
+        return self.trials_done >= self.total_trials
+
+    def step(self) -> np.ndarray:
+        """Advance every seed by one environment step; returns the seeds whose trial just ended."""
+        self.state, out = self._step(self.state)
+        out = jax.device_get(out)
+        self.steps_taken += 1
+        active = ~self.finished
+        self.counters["cover_failures"] += out.cover_failed & active
+        events = out.ga & active[:, None]
+        if events.any():
+            self._run_ga(events, out.parents)
+        ended = np.flatnonzero(out.done & active)
+        if ended.size:
+            self._record(ended, out)
+        return ended
+
+    def _run_ga(self, events: np.ndarray, parents: np.ndarray) -> None:
+        """Host GA (SPEC 3.1-3.5 via `jaxlcs.ga.mutate`), then one device insertion call."""
+        cfg = self.config
+        rows = jax.device_get(self._gather(self.state.pop, jnp.asarray(parents)))
+        t = np.asarray(jax.device_get(self.state.t))
+        net = rows["net"]
+        off_net = jax.tree.map(np.array, net)
+        off_rates = np.array(rows["rates"])
+        off_pred = np.array(rows["pred_w"])
+        off_params = np.zeros(events.shape + (2, 4), np.float32)
+        valid = np.zeros(events.shape + (2,), bool)
+        for s, e in np.argwhere(events):
+            self.counters["ga_events"][s] += 1
+            for j in range(2):
+                parent = ga.Genome(
+                    weights=net.weights[s, e, j],
+                    enabled=net.enabled[s, e, j],
+                    bias=net.bias[s, e, j],
+                    node_alive=net.node_alive[s, e, j],
+                    node_sign=net.node_sign[s, e, j],
+                    rates=rows["rates"][s, e, j],
+                )
+                child, report = ga.mutate(self.rngs[s], parent, cfg, self.n_inputs)
+                self.counters["growth_refused"][s] += report.growth_refused
+                self.counters["removal_refused"][s] += report.removal_refused
+                off_net.weights[s, e, j] = child.weights
+                off_net.enabled[s, e, j] = child.enabled
+                off_net.bias[s, e, j] = child.bias
+                off_net.node_alive[s, e, j] = child.node_alive
+                off_net.node_sign[s, e, j] = child.node_sign
+                off_rates[s, e, j] = child.rates
+                p = ga.offspring_params(
+                    rows["error"][s, e, j],
+                    rows["fitness"][s, e, j],
+                    int(rows["num"][s, e, j]),
+                    rows["as_size"][s, e, j],
+                    float(t[s]),
+                )
+                off_params[s, e, j] = (p["error"], p["fitness"], p["as_size"], p["ts"])
+                valid[s, e, j] = True
+        self.state = self._insert(self.state, off_net, off_rates, off_pred, off_params, valid)
+
+    def _record(self, ended: np.ndarray, out) -> None:
+        stats = None
+        for s in ended:
+            c = self.curves[s]
+            mode = int(out.mode[s])
+            steps = int(out.steps[s])
+            self.trials_done[s] += 1
+            if mode == xcsf.PROBE:
+                c["probe_steps"].append(steps)
+                c["probe_opt"].append(int(out.opt[s]))
+                c["probe_optimal"].append(bool(out.goal[s]) and steps == int(out.opt[s]))
+                continue
+            c["explore_steps" if mode == xcsf.EXPLORE else "exploit_steps"].append(steps)
+            self.ee_done[s] += 1
+            if self.ee_done[s] % self.record_every == 0:
+                if stats is None:
+                    stats = jax.device_get(self._stats(self.state.pop))
+                c["stats_trial"].append(int(self.ee_done[s]))
+                for n in STAT_NAMES:
+                    c[n].append(float(stats[n][s]))
+
+    def run(
+        self,
+        progress: bool = True,
+        checkpoint: str | os.PathLike | None = None,
+        checkpoint_every: float = 300.0,
+        desc: str | None = None,
+    ) -> dict:
+        """Step until every seed has run its trials; returns `results()`.
+
+        With `checkpoint`, the run saves itself there every `checkpoint_every` seconds and at the
+        end (resume with `Run.load`).
+        """
+        start = time.perf_counter()
+        last_save = start
+        bar = tqdm(
+            total=self.total_trials * len(self.seeds),
+            initial=int(np.minimum(self.trials_done, self.total_trials).sum()),
+            disable=not progress,
+            desc=desc or f"{self.config.net} {self.env_name}",
+            unit="trial",
+        )
+        while not self.finished.all():
+            ended = self.step()
+            if ended.size:
+                bar.update(ended.size)
+            now = time.perf_counter()
+            if checkpoint is not None and now - last_save > checkpoint_every:
+                self.wall_time += now - start
+                start = now
+                self.save(checkpoint)
+                last_save = now
+        bar.close()
+        self.wall_time += time.perf_counter() - start
+        if checkpoint is not None:
+            self.save(checkpoint)
+        return self.results()
+
+    # ---------------------------------------------------------------- results
+
+    def results(self) -> dict:
+        """Per-seed curves (numpy arrays), time to stability, final structure and counters."""
+        n_probe = min(len(c["probe_optimal"]) for c in self.curves)
+        optimal = np.array([c["probe_optimal"][:n_probe] for c in self.curves], bool)
+        tts, stable = metrics.time_to_stability(optimal)
+        per_seed = []
+        for i, c in enumerate(self.curves):
+            final = {n: (c[n][-1] if c[n] else float("nan")) for n in STAT_NAMES}
+            per_seed.append(
+                {
+                    "seed": self.seeds[i],
+                    "curves": {k: np.asarray(v) for k, v in c.items()},
+                    "final": final,
+                    "time_to_stability": int(tts[i]) if self.probes else -1,
+                    "stabilised": bool(stable[i]) if self.probes else False,
+                    **{k: int(v[i]) for k, v in self.counters.items()},
+                }
+            )
+        return {
+            "env": self.env_name,
+            "config": dataclasses.asdict(self.config),
+            "n_trials": self.n_trials,
+            "record_every": self.record_every,
+            "probes": self.probes,
+            "steps_taken": self.steps_taken,
+            "wall_time": self.wall_time,
+            "seeds": per_seed,
+        }
+
+    # ---------------------------------------------------------------- checkpoints
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the full run state (device state, host RNGs, curves) atomically to `path`."""
+        blob = {
+            "version": CHECKPOINT_VERSION,
+            "env": self.env_name,
+            "config": self.config,
+            "seeds": self.seeds,
+            "n_trials": self.n_trials,
+            "record_every": self.record_every,
+            "probes": self.probes,
+            "env_params": self.env_params,
+            "state": jax.device_get(self.state),
+            "rngs": [r.bit_generator.state for r in self.rngs],
+            "trials_done": self.trials_done,
+            "ee_done": self.ee_done,
+            "steps_taken": self.steps_taken,
+            "counters": self.counters,
+            "curves": self.curves,
+            "wall_time": self.wall_time,
+        }
+        path = os.fspath(path)
+        tmp = path + ".tmp"
+        with open(tmp, "wb") as f:
+            pickle.dump(blob, f, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Run:
+        """Rebuild a run saved by `save`; continuing it gives the uninterrupted run's results."""
+        with open(path, "rb") as f:
+            blob = pickle.load(f)
+        if blob.get("version") != CHECKPOINT_VERSION:
+            raise ValueError(f"checkpoint {path} has version {blob.get('version')!r}")
+        run = cls(
+            blob["env"],
+            blob["config"],
+            blob["seeds"],
+            blob["n_trials"],
+            record_every=blob["record_every"],
+            probes=blob["probes"],
+            env_params=blob["env_params"],
+        )
+        run.state = jax.tree.map(jnp.asarray, blob["state"])
+        for r, st in zip(run.rngs, blob["rngs"], strict=True):
+            r.bit_generator.state = st
+        run.trials_done = blob["trials_done"]
+        run.ee_done = blob["ee_done"]
+        run.steps_taken = blob["steps_taken"]
+        run.counters = blob["counters"]
+        run.curves = blob["curves"]
+        run.wall_time = blob["wall_time"]
+        return run

@@ -1,0 +1,44 @@
+"""The Table 1 script end to end on a tiny profile: files, table, skip-on-rerun, resume."""
+
+import json
+
+import numpy as np
+
+from experiments import grid_nxcsf
+
+TINY = ["--trials", "4", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
+
+
+def test_tiny_run_writes_summary_and_curves_then_skips(tmp_path, capsys):
+    out = tmp_path / "res"
+    grid_nxcsf.main([*TINY, "--out", str(out)])
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["configs"]) == {"snn", "mlp"}
+    for net in ("snn", "mlp"):
+        entry = summary["configs"][net]
+        assert entry["seeds"] == [0, 1]
+        for col in ("stability", "mutation", "neurons", "connectivity", "macroclassifiers"):
+            m = entry["metrics"][col]
+            assert len(m["values"]) == 2 and m["n_seeds"] == 2
+        curves = np.load(out / f"{net}_curves.npz")
+        assert curves["exploit_steps"].shape == (2, 2)
+        assert curves["probe_steps"].shape == (2, 2)
+        assert not (out / f"{net}.ckpt").exists()
+    text = capsys.readouterr().out
+    assert "stability" in text and "macroclassifiers" in text
+    grid_nxcsf.main([*TINY, "--out", str(out)])
+    assert "finished earlier, skipping" in capsys.readouterr().out
+
+
+def test_interrupted_run_resumes_from_checkpoint(tmp_path, capsys):
+    out = tmp_path / "res"
+    out.mkdir()
+    config = grid_nxcsf.make_config("mlp", 60, 4)
+    run = grid_nxcsf.Run(grid_nxcsf.ENV, config, seeds=[0, 1], n_trials=4)
+    while run.trials_done.min() < 2:
+        run.step()
+    run.save(out / "mlp.ckpt")
+    grid_nxcsf.main([*TINY, "--net", "mlp", "--out", str(out)])
+    assert "resuming" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["configs"]["mlp"]["seeds"] == [0, 1]

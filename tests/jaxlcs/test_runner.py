@@ -1,0 +1,119 @@
+"""The batched run: reproducibility, batching, checkpoints, compilation, invariants, learning."""
+
+import jax
+import numpy as np
+import pytest
+
+from envs import GridParams
+from jaxlcs.config import XCSFConfig
+from jaxlcs.population import legal_links, live_links
+from jaxlcs.runner import Run
+
+SMALL = {"N": 60, "max_hidden": 4, "cover_batch": 64}
+# A short trial cap keeps these runs to a few hundred steps; learning is tested on the real cap.
+SHORT = GridParams(max_steps=40)
+
+
+def _cfg(net: str, **kw) -> XCSFConfig:
+    return XCSFConfig(net=net, **{**SMALL, **kw})
+
+
+def _run(cfg: XCSFConfig, seeds, n_trials: int) -> Run:
+    return Run("gridworld", cfg, seeds=seeds, n_trials=n_trials, env_params=SHORT)
+
+
+def _curves(run: Run, i: int) -> dict:
+    return {k: list(v) for k, v in run.curves[i].items()}
+
+
+def _seed_state(run: Run, i: int):
+    return jax.tree.map(lambda a: np.asarray(a)[i], jax.device_get(run.state))
+
+
+def _assert_trees_equal(a, b):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_array_equal(x, y)
+
+
+@pytest.mark.parametrize("net", ["snn", "mlp"])
+def test_seed_alone_equals_seed_in_batch_and_repeats(net):
+    cfg = _cfg(net)
+    batch = _run(cfg, [3, 7], 6)
+    batch.run(progress=False)
+    alone = _run(cfg, [7], 6)
+    alone.run(progress=False)
+    again = _run(cfg, [7], 6)
+    again.run(progress=False)
+    assert _curves(alone, 0) == _curves(again, 0)
+    assert _curves(batch, 1) == _curves(alone, 0)
+    assert batch.counters["ga_events"][1] == alone.counters["ga_events"][0] > 0
+    # The seed in the batch may have run past its budget while others finished; compare the
+    # populations of two identical single-seed runs instead, exactly.
+    _assert_trees_equal(_seed_state(alone, 0), _seed_state(again, 0))
+
+
+def test_checkpoint_and_resume_equals_uninterrupted(tmp_path):
+    cfg = _cfg("snn")
+    full = _run(cfg, [1, 2], 8)
+    full.run(progress=False)
+    part = _run(cfg, [1, 2], 8)
+    while part.trials_done.min() < 5:
+        part.step()
+    path = tmp_path / "run.ckpt"
+    part.save(path)
+    del part
+    resumed = Run.load(path)
+    resumed.run(progress=False)
+    for i in range(2):
+        assert _curves(resumed, i) == _curves(full, i)
+    assert resumed.steps_taken == full.steps_taken
+    _assert_trees_equal(jax.device_get(resumed.state), jax.device_get(full.state))
+
+
+def test_step_kernels_do_not_recompile_after_warmup():
+    # A config of its own, so no other test's batch sizes share these compiled functions.
+    cfg = _cfg("mlp", N=61)
+    run = _run(cfg, [0, 1], 40)
+    while run.counters["ga_events"].sum() < 2:
+        run.step()
+    sizes = (run._step._cache_size(), run._insert._cache_size(), run._gather._cache_size())
+    for _ in range(300):
+        run.step()
+    assert run.counters["ga_events"].sum() > 4
+    assert (run._step._cache_size(), run._insert._cache_size(), run._gather._cache_size()) == sizes
+    assert sizes == (1, 1, 1)
+
+
+@pytest.mark.parametrize("net", ["snn", "mlp"])
+def test_population_invariants_hold_at_every_step(net):
+    cfg = _cfg(net)
+    run = _run(cfg, [5, 6], 30)
+    legal = legal_links(net, 2, cfg.max_hidden)
+    for _ in range(400):
+        run.step()
+        pop = jax.device_get(run.state.pop)
+        alive = pop.alive
+        assert np.all(pop.num.sum(axis=1) <= cfg.N)
+        np.testing.assert_array_equal(alive, pop.num > 0)
+        rates = pop.rates[alive]
+        assert np.all((rates >= cfg.rate_min) & (rates <= 1.0))
+        hidden = pop.net.node_alive.sum(-1)[alive]
+        assert np.all((hidden >= 1) & (hidden <= cfg.max_hidden))
+        live = np.asarray(live_links(legal, pop.net.node_alive, 2))
+        assert not np.any(pop.net.enabled[alive] & ~live[alive])
+        if net == "snn":
+            assert np.all(pop.net.weights[alive] >= 0) and np.all(pop.net.weights[alive] <= 1)
+        assert not np.any(run.state.prev_mask & ~run.state.pop.alive)
+    assert run.counters["ga_events"].sum() > 0
+
+
+def test_bad_arguments_raise_value_error():
+    cfg = _cfg("mlp")
+    with pytest.raises(ValueError, match="seeds"):
+        _run(cfg, [], 4)
+    with pytest.raises(ValueError, match="n_trials"):
+        _run(cfg, [0], 0)
+    with pytest.raises(ValueError, match="gridworld"):
+        Run("no-such-env", cfg, seeds=[0], n_trials=4)
+    with pytest.raises(ValueError, match="config"):
+        Run("gridworld", {"N": 10}, seeds=[0], n_trials=4)
