@@ -1,0 +1,156 @@
+"""Stability metric (SPEC 5.2), summaries and the t-test helper, against hand-built cases."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.stats import t as student_t
+
+from jaxlcs.metrics import (
+    first_streak,
+    probe_trial_index,
+    stabilised_text,
+    summarise,
+    time_to_stability,
+    ttest,
+)
+
+W = 50
+
+
+def _seq(*parts: tuple[bool, int]) -> np.ndarray:
+    return np.concatenate([np.full(n, v, dtype=bool) for v, n in parts])
+
+
+def _reference_first_streak(optimal, window):
+    """Plain loop: probe index where the first run of `window` Trues begins, or -1."""
+    run = 0
+    for k, ok in enumerate(optimal):
+        run = run + 1 if ok else 0
+        if run == window:
+            return k - window + 1
+    return -1
+
+
+def test_probe_index_follows_its_exploit_trial():
+    # Walk the alternation explore, exploit(+probe), ... and note the trial each probe follows.
+    followed = []
+    for trial in range(40):
+        is_exploit = trial % 2 == 1  # explore comes first (SPEC 1.1)
+        if is_exploit:
+            followed.append(trial)
+    assert [probe_trial_index(k) for k in range(len(followed))] == followed
+    np.testing.assert_array_equal(probe_trial_index(np.arange(20)), followed)
+
+
+def test_streak_at_start():
+    t, ok = time_to_stability(_seq((True, 60)), W)
+    assert (int(t), bool(ok)) == (1, True)
+
+
+def test_streak_in_middle():
+    t, ok = time_to_stability(_seq((False, 10), (True, 50), (False, 5)), W)
+    assert (int(t), bool(ok)) == (2 * 10 + 1, True)
+
+
+def test_never_stable():
+    t, ok = time_to_stability(np.zeros(300, dtype=bool), W)
+    assert (int(t), bool(ok)) == (-1, False)
+
+
+def test_streak_of_49_then_break():
+    t, ok = time_to_stability(_seq((True, 49), (False, 1), (True, 49)), W)
+    assert (int(t), bool(ok)) == (-1, False)
+    # A full streak after the break counts from its own start, probe 50.
+    t, ok = time_to_stability(_seq((True, 49), (False, 1), (True, 50)), W)
+    assert (int(t), bool(ok)) == (2 * 50 + 1, True)
+
+
+def test_streak_ending_at_last_probe_and_short_runs():
+    t, ok = time_to_stability(_seq((False, 7), (True, 50)), W)
+    assert (int(t), bool(ok)) == (15, True)
+    t, ok = time_to_stability(np.ones(49, dtype=bool), W)
+    assert (int(t), bool(ok)) == (-1, False)
+
+
+def test_batched_numpy_and_jax_agree():
+    seqs = np.stack(
+        [
+            _seq((True, 60)),
+            _seq((False, 10), (True, 50)),
+            np.zeros(60, dtype=bool),
+        ]
+    )
+    expect = np.array([1, 21, -1], dtype=np.int32)
+    t, ok = time_to_stability(seqs, W)
+    assert isinstance(t, np.ndarray)
+    np.testing.assert_array_equal(t, expect)
+    np.testing.assert_array_equal(ok, [True, True, False])
+    tj, okj = jax.jit(lambda o: time_to_stability(o, W))(jnp.asarray(seqs))
+    assert isinstance(tj, jax.Array)
+    np.testing.assert_array_equal(np.asarray(tj), expect)
+    np.testing.assert_array_equal(np.asarray(okj), [True, True, False])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.booleans(), min_size=0, max_size=40), st.integers(1, 8))
+def test_first_streak_matches_loop(bits, window):
+    start, found = first_streak(np.array(bits, dtype=bool), window)
+    ref = _reference_first_streak(bits, window)
+    assert int(start) == ref
+    assert bool(found) == (ref >= 0)
+
+
+def test_summarise_reports_dropped_seeds():
+    s = summarise([10.0, -1.0, 30.0, math.nan], valid=[True, False, True, True])
+    assert s["values"] == [10.0, None, 30.0, None]
+    assert s["n"] == 2 and s["n_seeds"] == 4
+    assert s["mean"] == 20.0
+    assert math.isclose(s["std"], math.sqrt(((10 - 20) ** 2 + (30 - 20) ** 2) / 1))
+    empty = summarise([-1.0, -1.0], valid=[False, False])
+    assert empty["mean"] is None and empty["std"] is None and empty["n"] == 0
+    assert stabilised_text(2, 4) == "2 of 4 seeds stabilised"
+
+
+def _hand_t(a, b, pooled):
+    """t statistic and degrees of freedom by the textbook formulas (Student or Welch)."""
+    n1, n2 = len(a), len(b)
+    m1, m2 = sum(a) / n1, sum(b) / n2
+    v1 = sum((x - m1) ** 2 for x in a) / (n1 - 1)
+    v2 = sum((x - m2) ** 2 for x in b) / (n2 - 1)
+    if pooled:
+        sp2 = ((n1 - 1) * v1 + (n2 - 1) * v2) / (n1 + n2 - 2)
+        return (m1 - m2) / math.sqrt(sp2 * (1 / n1 + 1 / n2)), n1 + n2 - 2
+    se1, se2 = v1 / n1, v2 / n2
+    df = (se1 + se2) ** 2 / (se1**2 / (n1 - 1) + se2**2 / (n2 - 1))
+    return (m1 - m2) / math.sqrt(se1 + se2), df
+
+
+def test_ttest_against_hand_formula():
+    a = [1.0, 2.0, 3.0, 4.0]
+    b = [2.0, 4.0, 6.0, 8.0, 10.0]
+    t, p, n1, n2 = ttest(a, b)
+    assert (n1, n2) == (4, 5)
+    # Means 2.5 and 6, variances 5/3 and 10, pooled variance (5 + 40) / 7.
+    assert math.isclose(t, -3.5 / math.sqrt(45 / 7 * (1 / 4 + 1 / 5)), rel_tol=1e-12)
+    t_hand, df = _hand_t(a, b, pooled=True)
+    assert math.isclose(t, t_hand, rel_tol=1e-12)
+    assert math.isclose(p, 2 * student_t.sf(abs(t_hand), df), rel_tol=1e-9)
+    tw, pw, _, _ = ttest(a, b, equal_var=False)
+    tw_hand, dfw = _hand_t(a, b, pooled=False)
+    assert math.isclose(tw, tw_hand, rel_tol=1e-12)
+    assert math.isclose(pw, 2 * student_t.sf(abs(tw_hand), dfw), rel_tol=1e-9)
+
+
+def test_ttest_drops_nan_and_unstabilised_seeds():
+    a = [1.0, 2.0, math.nan, 3.0, 4.0, -1.0]
+    valid_a = [True, True, True, True, True, False]
+    b = [2.0, 4.0, 6.0, 8.0, 10.0]
+    t, p, n1, n2 = ttest(a, b, valid_a=valid_a)
+    assert (n1, n2) == (4, 5)
+    assert math.isclose(t, _hand_t([1.0, 2.0, 3.0, 4.0], b, pooled=True)[0], rel_tol=1e-12)
+    t, p, n1, n2 = ttest([1.0, math.nan], b)
+    assert math.isnan(t) and math.isnan(p) and (n1, n2) == (1, 5)

@@ -1,0 +1,170 @@
+"""Tabular Q-learning baseline (SPEC 6): learned policy, values, determinism, config checks."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import envs
+from envs.gridworld import GridParams, GridWorld, at_goal, optimal_steps
+from jaxlcs.baselines.qlearning import QLearningConfig, _choose, run
+
+GAMMA = 0.99
+LATTICE = GridParams(step=0.25, noise=0.0, goal=1.5, max_steps=50)
+# Uniformly random explore moves: Q-learning is off-policy, so this visits every state-action and
+# the table converges. (With epsilon = 0.1 and Q = 0 at the start, an action first tried after a
+# worse one already holds a positive value is tried again only at rate epsilon/4, and can stay
+# behind it for thousands of trials.)
+EXPLORE_ALL = QLearningConfig(epsilon=1.0)
+
+
+class LatticeGrid(GridWorld):
+    """Test-only: the real grid dynamics on a noise-free 5 x 5 lattice.
+
+    Trials start on lattice points, so every position the agent reaches is a lattice point and
+    each Q cell is exactly one state: a deterministic MDP whose optimum is known in closed form.
+    """
+
+    def reset_env(self, key, params):
+        def draw(carry):
+            k, _ = carry
+            k, sub = jax.random.split(k)
+            return k, jax.random.randint(sub, (2,), 0, 5).astype(jnp.float32) * params.step
+
+        _, start = jax.lax.while_loop(
+            lambda c: at_goal(c[1], params), draw, (key, jnp.ones(2, jnp.float32))
+        )
+        return start, self.state_at(start)
+
+
+def _lattice_starts():
+    pts = [(i * 0.25, j * 0.25) for i in range(5) for j in range(5)]
+    return [p for p in pts if int(optimal_steps(jnp.array(p, jnp.float32), LATTICE)) > 0]
+
+
+def _greedy_rollout(env, step, q, start, params):
+    """Plain-python greedy rollout on the lattice: moves taken from `start` (first argmax).
+
+    step: jitted (state, action) -> env.step(...) outputs.
+    """
+    state = env.state_at(jnp.array(start, jnp.float32))
+    obs = np.array(start, np.float32)
+    for _ in range(params.max_steps):
+        i, j = (int(v) for v in np.floor(obs / params.step))
+        obs, state, _, done, info = step(state, int(np.argmax(q[i * 5 + j])))
+        obs = np.asarray(obs)
+        if bool(done):
+            return int(info["steps"])
+    return params.max_steps
+
+
+LATTICE_ENV = LatticeGrid(LATTICE)
+CHUNK = 200  # shared by the lattice runs, so they share one compiled kernel
+
+
+@pytest.fixture(scope="module")
+def lattice_run():
+    return LATTICE_ENV, run([0, 1], LATTICE_ENV, LATTICE, EXPLORE_ALL, 600, chunk_trials=CHUNK)
+
+
+def test_greedy_policy_is_optimal_on_lattice(lattice_run):
+    env, res = lattice_run
+    starts = _lattice_starts()
+    assert len(starts) == 22
+    step = jax.jit(lambda s, a: env.step(jax.random.key(0), s, a, LATTICE))
+    for seed in range(2):
+        for start in starts:
+            n_star = int(optimal_steps(jnp.array(start, jnp.float32), LATTICE))
+            moves = _greedy_rollout(env, step, res.q[seed], start, LATTICE)
+            assert moves == n_star, (seed, start)
+    # The probe (0.25, 0.25) is exact without noise: 5 moves, optimal from early on.
+    assert res.stabilised.all()
+    assert (res.curves.probe_steps[:, -50:] == 5).all()
+
+
+def test_values_match_discounted_reward(lattice_run):
+    # Deterministic MDP: V*(s) = 1000 gamma^(n* - 1); the move into the goal pays 1000 and does not
+    # bootstrap (SPEC 6.2), so no value exceeds 1000.
+    _, res = lattice_run
+    for start in _lattice_starts():
+        n_star = int(optimal_steps(jnp.array(start, jnp.float32), LATTICE))
+        cell = int(start[0] / 0.25) * 5 + int(start[1] / 0.25)
+        for seed in range(2):
+            v = res.q[seed, cell].max()
+            assert v == pytest.approx(1000 * GAMMA ** (n_star - 1), rel=2e-2), (seed, start)
+    assert res.q.max() <= 1000.0
+
+
+def test_truncation_bootstraps():
+    # Trials of one move: a value can reach (0.25, 0.25), 5 moves from the goal, only by
+    # bootstrapping across the cap, which is not a terminal state; it then converges to V*.
+    params = LATTICE.replace(max_steps=1)
+    cfg = QLearningConfig(alpha=0.5, epsilon=1.0)
+    res = run([0, 1], LATTICE_ENV, params, cfg, n_trials=1000, chunk_trials=CHUNK)
+    far = 1 * 5 + 1  # (0.25, 0.25): n* = 5
+    assert res.q[:, far].max(axis=-1) == pytest.approx(1000 * GAMMA**4, rel=5e-2)
+    assert (res.curves.exploit_steps == 1).all()
+
+
+def test_batched_equals_alone_and_chunked_equals_whole():
+    env, params = envs.make("gridworld")
+    cfg = QLearningConfig()
+    batch = run([3, 7, 11], env, params, cfg, n_trials=40, chunk_trials=10)
+    alone = run([7], env, params, cfg, n_trials=40, chunk_trials=40)
+    for got, want in zip(jax.tree.leaves(batch.curves), jax.tree.leaves(alone.curves), strict=True):
+        np.testing.assert_array_equal(got[1], want[0])
+    np.testing.assert_array_equal(batch.q[1], alone.q[0])
+    assert alone.q.max() > 0  # the compared tables did learn something
+    np.testing.assert_array_equal(batch.stability[1], alone.stability[0])
+    assert batch.curves.probe_steps.shape == (3, 20)
+    assert batch.q.shape == (3, 21 * 21, 4)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "allowed"),
+    [
+        ("alpha", 0.0, "(0, 1]"),
+        ("alpha", 1.5, "(0, 1]"),
+        ("gamma", 0.0, "(0, 1]"),
+        ("epsilon", -0.1, "[0, 1]"),
+        ("epsilon", float("nan"), "[0, 1]"),
+        ("policy", "softmax", "epsilon-greedy"),
+        ("exploit_learns", 1, "bool"),
+    ],
+)
+def test_bad_config_raises(field, value, allowed):
+    with pytest.raises(ValueError, match=field) as err:
+        QLearningConfig(**{field: value})
+    assert allowed in str(err.value)
+
+
+def test_bad_trial_counts_raise():
+    env, params = envs.make("gridworld")
+    for kwargs in ({"n_trials": 3}, {"n_trials": 0}, {"n_trials": 4, "chunk_trials": 5}):
+        with pytest.raises(ValueError, match="trials"):
+            run([0], env, params, QLearningConfig(), **kwargs)
+
+
+_CHOOSE = jax.jit(jax.vmap(_choose, in_axes=(0, None, None, None, None)), static_argnums=3)
+
+
+def _frequencies(q_row, explore, policy, epsilon, n=10000):
+    keys = jax.random.split(jax.random.key(0), n)
+    actions = _CHOOSE(keys, jnp.asarray(q_row, jnp.float32), explore, policy, epsilon)
+    return np.bincount(np.asarray(actions), minlength=4) / n
+
+
+@pytest.mark.parametrize(
+    ("q_row", "explore", "policy", "epsilon", "expect"),
+    [
+        # Greedy breaks the N/S tie at random and never takes the others.
+        ([5.0, 1.0, 5.0, 0.0], False, "epsilon-greedy", 0.1, [0.5, 0, 0.5, 0]),
+        # epsilon-greedy: 1 - eps + eps/4 on the argmax, eps/4 on each other action.
+        ([0.0, 7.0, 1.0, 2.0], True, "epsilon-greedy", 0.2, [0.05, 0.85, 0.05, 0.05]),
+        # Roulette: proportional to max(Q, 0); uniform when no Q is positive (SPEC 1.6).
+        ([1.0, 3.0, -2.0, 0.0], True, "roulette", 0.1, [0.25, 0.75, 0, 0]),
+        ([0.0, -1.0, 0.0, 0.0], True, "roulette", 0.1, [0.25, 0.25, 0.25, 0.25]),
+    ],
+)
+def test_action_choice_frequencies(q_row, explore, policy, epsilon, expect):
+    np.testing.assert_allclose(_frequencies(q_row, explore, policy, epsilon), expect, atol=0.02)
