@@ -143,6 +143,10 @@ class GridWorld(Environment[GridState, GridParams]):
         position = perceive(key_jitter, jnp.array(PROBE_START, jnp.float32), params)
         return perceive(key_obs, position, params), self.state_at(position)
 
+    def optimal_steps(self, true_position: jax.Array, params: GridParams) -> jax.Array:
+        """The module's `optimal_steps` as a method, so learners find it on the env (SPEC 5.2)."""
+        return optimal_steps(true_position, params)
+
     def step_env(
         self, key: jax.Array, state: GridState, action: jax.Array, params: GridParams
     ) -> tuple[jax.Array, GridState, jax.Array, jax.Array, Info]:

@@ -105,6 +105,9 @@ def test_population_invariants_hold_at_every_step(net):
             assert np.all(pop.net.weights[alive] >= 0) and np.all(pop.net.weights[alive] <= 1)
         assert not np.any(run.state.prev_mask & ~run.state.pop.alive)
     assert run.counters["ga_events"].sum() > 0
+    # Probes start from (0.25, 0.25) jittered by up to 5%: n* is 28 or 29 (SPEC 5.2).
+    opts = [o for c in run.curves for o in c["probe_opt"]]
+    assert opts and set(opts) <= {28, 29}
 
 
 def test_bad_arguments_raise_value_error():
@@ -117,3 +120,42 @@ def test_bad_arguments_raise_value_error():
         Run("no-such-env", cfg, seeds=[0], n_trials=4)
     with pytest.raises(ValueError, match="config"):
         Run("gridworld", {"N": 10}, seeds=[0], n_trials=4)
+
+
+def _random_policy_mean_steps(n_starts: int = 2000) -> float:
+    """Mean moves of a uniformly random policy on the real grid (cap 200), from the env alone."""
+    import jax.numpy as jnp
+
+    import envs
+
+    env, params = envs.make("gridworld")
+
+    def rollout(key):
+        k0, key = jax.random.split(key)
+        _, s = env.reset(k0, params)
+
+        def body(carry, _):
+            s, key, done, n = carry
+            key, ka, ks = jax.random.split(key, 3)
+            _, s2, _, d, _ = env.step(ks, s, jax.random.randint(ka, (), 0, 4), params)
+            s = jax.tree.map(lambda a, b: jnp.where(done, a, b), s, s2)
+            return (s, key, done | d, n + (~done)), None
+
+        (_, _, _, n), _ = jax.lax.scan(body, (s, key, jnp.bool_(False), 0), None, length=200)
+        return n
+
+    keys = jax.random.split(jax.random.PRNGKey(123), n_starts)
+    return float(jax.jit(jax.vmap(rollout))(keys).mean())
+
+
+@pytest.mark.parametrize("net", ["snn", "mlp"])
+def test_learns_on_the_grid(net):
+    # Threshold from measurement: a random policy needs about 185 moves (cap 200); this run
+    # (N = 200, 100 explore + exploit trials, seed 0) measured LEARNED_SNN / LEARNED_MLP moves over
+    # its last 20 exploit trials. Half the random policy's mean leaves a wide margin.
+    random_mean = _random_policy_mean_steps()
+    assert random_mean > 150
+    run = Run("gridworld", XCSFConfig(net=net, N=200, max_hidden=6), seeds=[0], n_trials=100)
+    res = run.run(progress=False)
+    late = float(np.mean(res["seeds"][0]["curves"]["exploit_steps"][-20:]))
+    assert late < 0.5 * random_mean, (late, random_mean)
