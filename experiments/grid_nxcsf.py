@@ -25,7 +25,7 @@ from jaxlcs.runner import Run
 ENV = "gridworld"
 PROFILES = {
     # Small enough for minutes on 2 cores, large enough that exploit steps fall well below random.
-    "quick": {"N": 400, "trials": 1000, "seeds": 3, "max_hidden": 8},
+    "quick": {"N": 300, "trials": 600, "seeds": 2, "max_hidden": 6},
     "paper": {"N": 20000, "trials": 20000, "seeds": 10, "max_hidden": 16},
 }
 # Paper Table 1 (means of 10 runs) and its p-values for SNN vs MLP.

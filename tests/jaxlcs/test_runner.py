@@ -153,7 +153,7 @@ def test_learns_on_the_grid(net):
     # Threshold from measurement: a random policy needs about 185 moves (cap 200); this run
     # (N = 200, 100 explore + exploit trials, seed 0) measured 33.8 (SNN) and 57.7 (MLP) moves
     # over its last 20 exploit trials, from 200 over its first 10. Half the random policy's mean
-    # sits between the two with room on both sides.
+    # (about 93) is well above both and far below random.
     random_mean = _random_policy_mean_steps()
     assert random_mean > 150
     run = Run("gridworld", XCSFConfig(net=net, N=200, max_hidden=6), seeds=[0], n_trials=100)
