@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 from collections.abc import Callable
@@ -29,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from experiments.common import machine_info
 from jaxlcs import mlp, snn
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import N_OUTPUTS, Networks, random_networks
@@ -62,21 +62,10 @@ def population(key: jax.Array, n: int, kind: str) -> Networks:
 
 
 def machine() -> dict:
-    model = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    """`experiments.common.machine_info` plus what bears on kernel timings."""
     return {
-        "cpu_model": model,
-        "logical_cpus": os.cpu_count(),
+        **machine_info(),
         "cpus_usable": len(os.sched_getaffinity(0)),
-        "platform": platform.platform(),
-        "python": platform.python_version(),
-        "jax": jax.__version__,
         "devices": [str(d) for d in jax.devices()],
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }

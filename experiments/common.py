@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import platform
@@ -80,3 +81,18 @@ def mean_std_text(values: Sequence[float]) -> str:
     if v.size == 0:
         return "n/a"
     return f"{v.mean():.4g} ± {v.std(ddof=1) if v.size > 1 else 0.0:.3g}"
+
+
+def experiment_parser(doc: str | None, quick_help: str, paper_help: str) -> argparse.ArgumentParser:
+    """The options every experiment script shares: --quick/--paper, --seeds, --trials, --out,
+    --force, --no-progress. Scripts add their own on top."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
+    prof = ap.add_mutually_exclusive_group()
+    prof.add_argument("--quick", action="store_true", help=f"{quick_help} (default)")
+    prof.add_argument("--paper", action="store_true", help=paper_help)
+    ap.add_argument("--seeds", type=int, help="number of seeds (0..S-1)")
+    ap.add_argument("--trials", type=int, help="explore + exploit trials per seed")
+    ap.add_argument("--out", type=Path, help="results folder")
+    ap.add_argument("--force", action="store_true", help="rerun finished configurations")
+    ap.add_argument("--no-progress", action="store_true")
+    return ap

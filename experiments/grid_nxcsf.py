@@ -10,14 +10,20 @@ Each network kind runs as one batched `jaxlcs.runner.Run` over all seeds. A run 
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from experiments.common import format_table, machine_info, mean_std_text, read_json, write_json
+from experiments.common import (
+    experiment_parser,
+    format_table,
+    machine_info,
+    mean_std_text,
+    read_json,
+    write_json,
+)
 from jaxlcs import metrics
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
@@ -127,18 +133,10 @@ def make_config(net: str, n: int, max_hidden: int) -> XCSFConfig:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    prof = ap.add_mutually_exclusive_group()
-    prof.add_argument("--quick", action="store_true", help="the quick profile (default)")
-    prof.add_argument("--paper", action="store_true", help="N=20000, 20000 trials, 10 seeds")
+    ap = experiment_parser(__doc__, "the quick profile", "N=20000, 20000 trials, 10 seeds")
     ap.add_argument("--net", choices=["snn", "mlp", "both"], default="both")
-    ap.add_argument("--seeds", type=int, help="number of seeds (0..S-1)")
-    ap.add_argument("--trials", type=int, help="explore + exploit trials per seed")
     ap.add_argument("--N", type=int, help="population size")
     ap.add_argument("--max-hidden", type=int, dest="max_hidden")
-    ap.add_argument("--out", type=Path, help="results folder")
-    ap.add_argument("--force", action="store_true", help="rerun finished configurations")
-    ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     name = "paper" if args.paper else "quick"
     profile = PROFILES[name]

@@ -13,7 +13,6 @@ configurations already stored with the same settings (unless --force).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys
@@ -24,7 +23,14 @@ import numpy as np
 from tqdm import tqdm
 
 import envs
-from experiments.common import format_table, machine_info, mean_std_text, read_json, write_json
+from experiments.common import (
+    experiment_parser,
+    format_table,
+    machine_info,
+    mean_std_text,
+    read_json,
+    write_json,
+)
 from jaxlcs import metrics
 from jaxlcs.baselines import qlearning
 
@@ -106,19 +112,11 @@ def table(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    prof = ap.add_mutually_exclusive_group()
-    prof.add_argument("--quick", action="store_true", help="3 seeds, short runs (default)")
-    prof.add_argument("--paper", action="store_true", help="10 seeds, 2000 trials per grid")
+    ap = experiment_parser(__doc__, "3 seeds, short runs", "10 seeds, 2000 trials per grid")
     ap.add_argument("--grid", choices=["0.05", "0.005", "both"], default="both")
     ap.add_argument("--alpha", type=float, default=qlearning.QLearningConfig.alpha)
     ap.add_argument("--epsilon", type=float, default=qlearning.QLearningConfig.epsilon)
     ap.add_argument("--sweep-alpha", action="store_true", help=f"0.05 grid at alpha {SWEEP_ALPHAS}")
-    ap.add_argument("--seeds", type=int, help="number of seeds (0..S-1)")
-    ap.add_argument("--trials", type=int, help="explore + exploit trials per seed, every grid")
-    ap.add_argument("--out", type=Path, help="results folder")
-    ap.add_argument("--force", action="store_true", help="rerun stored configurations")
-    ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     name = "paper" if args.paper else "quick"
     profile = PROFILES[name]
