@@ -35,7 +35,17 @@ from typing import Literal
 import numpy as np
 
 from jaxlcs.config import XCSFConfig
-from jaxlcs.population import MU, N_OUTPUTS, N_RATES, OMEGA, PSI, TAU, Networks, legal_links
+from jaxlcs.population import (
+    MU,
+    N_OUTPUTS,
+    N_RATES,
+    OMEGA,
+    PSI,
+    TAU,
+    Networks,
+    legal_links,
+    live_links,
+)
 
 Construct = Literal["none", "add", "remove"]
 
@@ -230,13 +240,6 @@ def _legal(kind: str, n_inputs: int, max_hidden: int) -> np.ndarray:
     return legal
 
 
-def _live(legal: np.ndarray, node_alive: np.ndarray, n_inputs: int) -> np.ndarray:
-    """numpy `population.live_links` for one classifier: legal links with alive hidden endpoints."""
-    target_ok = np.concatenate([node_alive, np.ones(N_OUTPUTS, bool)])
-    source_ok = np.concatenate([np.ones(n_inputs, bool), node_alive])
-    return legal & target_ok[:, None] & source_ok[None, :]
-
-
 @functools.cache
 def _rate_floor(rate_min: float) -> float:
     """rate_min rounded up to float32, so stored float32 rates are >= rate_min (SPEC 3.2)."""
@@ -333,7 +336,8 @@ def mutate(
                 own = np.zeros(shape, bool)
                 own[neuron, :] = True
                 own[:, n_inputs + neuron] = True
-                new = own & _live(legal, alive, n_inputs) & (rng.random(shape) < config.new_link_p)
+                draw = rng.random(shape) < config.new_link_p
+                new = own & live_links(legal, alive, n_inputs) & draw
                 enabled |= new
                 weights = np.where(new, rng.uniform(w_lo, 1.0, shape), weights)
                 if not snn:
@@ -354,7 +358,7 @@ def mutate(
                 bias[neuron] = 0.0
 
     # 3.5: connection selection, each live legal link flips with probability tau (per link [A]).
-    flip = _live(legal, alive, n_inputs) & (rng.random(shape) < tau)
+    flip = live_links(legal, alive, n_inputs) & (rng.random(shape) < tau)
     switched_on = flip & ~enabled
     enabled ^= flip
     weights = np.where(switched_on, rng.uniform(w_lo, 1.0, shape), weights)

@@ -98,13 +98,17 @@ def legal_links(kind: str, n_inputs: int, max_hidden: int) -> np.ndarray:
     return legal
 
 
-def live_links(legal: jax.Array, node_alive: jax.Array, n_inputs: int) -> jax.Array:
-    """Legal links whose hidden endpoints are alive: [..., H+O, I+H] from node_alive [..., H]."""
+def live_links(legal, node_alive, n_inputs: int):
+    """Legal links whose hidden endpoints are alive: [..., H+O, I+H] from node_alive [..., H].
+
+    numpy in, numpy out (the host GA calls it per offspring); jax in, jax out (device side).
+    """
+    xp = jnp if isinstance(node_alive, jax.Array) else np
     lead = node_alive.shape[:-1]
-    ones_in = jnp.ones(lead + (n_inputs,), bool)
-    ones_out = jnp.ones(lead + (N_OUTPUTS,), bool)
-    target_ok = jnp.concatenate([node_alive, ones_out], axis=-1)
-    source_ok = jnp.concatenate([ones_in, node_alive], axis=-1)
+    ones_in = xp.ones(lead + (n_inputs,), bool)
+    ones_out = xp.ones(lead + (N_OUTPUTS,), bool)
+    target_ok = xp.concatenate([node_alive, ones_out], axis=-1)
+    source_ok = xp.concatenate([ones_in, node_alive], axis=-1)
     return legal & target_ok[..., :, None] & source_ok[..., None, :]
 
 

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from jaxlcs import mlp
 from jaxlcs.config import XCSFConfig
-from jaxlcs.population import N_OUTPUTS, Networks, random_networks
+from jaxlcs.population import N_OUTPUTS, Networks, live_links, random_networks
 from tests.jaxlcs import reference
 
 N_IN = 2
@@ -39,12 +39,7 @@ def draw_networks(seed: int, n: int = C, p_link: float = 0.8, dirty: bool = Fals
     rng = np.random.default_rng(seed)
     n_alive = rng.integers(0, H + 1, n)
     alive = rng.random((n, H)).argsort(axis=1) < n_alive[:, None]
-    ones_in, ones_out = np.ones((n, N_IN), bool), np.ones((n, N_OUTPUTS), bool)
-    live = (
-        net.enabled
-        & np.concatenate([alive, ones_out], axis=1)[:, :, None]
-        & np.concatenate([ones_in, alive], axis=1)[:, None, :]
-    )
+    live = live_links(net.enabled, alive, N_IN)
     enabled = live & (rng.random(live.shape) < p_link)
     weights, bias = net.weights, net.bias.copy()
     if dirty:
