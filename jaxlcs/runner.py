@@ -223,15 +223,9 @@ class Run:
         valid = np.zeros(events.shape + (2,), bool)
         for s, e in np.argwhere(events):
             self.counters["ga_events"][s] += 1
+            pair = jax.tree.map(lambda a, s=s, e=e: a[s, e], net)
             for j in range(2):
-                parent = ga.Genome(
-                    weights=net.weights[s, e, j],
-                    enabled=net.enabled[s, e, j],
-                    bias=net.bias[s, e, j],
-                    node_alive=net.node_alive[s, e, j],
-                    node_sign=net.node_sign[s, e, j],
-                    rates=rows["rates"][s, e, j],
-                )
+                parent = ga.genome_from_rows(pair, rows["rates"][s, e], j)
                 child, report = ga.mutate(self.rngs[s], parent, cfg, self.n_inputs)
                 self.counters["growth_refused"][s] += report.growth_refused
                 self.counters["removal_refused"][s] += report.removal_refused
