@@ -718,34 +718,39 @@ def plot_action_set(insp: Inspect, x: Sequence[float], max_shown: int = 6) -> Fi
     return fig
 
 
+@functools.partial(jax.jit, static_argnums=2)
+def _trace(net, x: jax.Array, config: XCSFConfig) -> tuple[jax.Array, jax.Array]:
+    """Spikes and membranes [window, I+H+O] of one classifier, fresh membranes (device side)."""
+    params = snn.SNNParams.from_config(config)
+    n_in, h = x.shape[0], net.node_alive.shape[-1]
+    state = jax.tree.map(lambda a: a[0], snn.initial_state(1, n_in, h, params.c_ini))
+    w_eff = snn.effective_weights(net)
+
+    def body(state, _):
+        s_in, _ = snn.lif(state.membrane[:n_in], x, params)  # what `step` computes first
+        s_out, state = snn.step(w_eff, net.node_alive, x, state, params)
+        return state, (jnp.concatenate([s_in, state.hidden_spikes, s_out]), state.membrane)
+
+    _, out = jax.lax.scan(body, state, None, length=params.window)
+    return out
+
+
 def spike_trace(net, x: Sequence[float], config: XCSFConfig) -> dict:
     """The spikes and membranes of one spiking classifier over one evaluation (`window`
     sub-steps of `snn.step` on input x, fresh membranes). Returns spikes and membrane
     [window, I+H+O] (inputs, hidden, outputs), the output spike counts [O] and high bits [O]."""
-    params = snn.SNNParams.from_config(config)
     net = jax.tree.map(jnp.asarray, net)
-    x = jnp.asarray(x, jnp.float32)
-    n_in, h = x.shape[0], net.node_alive.shape[-1]
-    state = jax.tree.map(lambda a: a[0], snn.initial_state(1, n_in, h, params.c_ini))
-    w_eff = snn.effective_weights(net)
-    spikes, membranes = [], []
-    for _ in range(params.window):
-        s_in, _ = snn.lif(state.membrane[:n_in], x, params)  # what `step` computes first
-        s_out, state = snn.step(w_eff, net.node_alive, x, state, params)
-        spikes.append(
-            np.concatenate([np.asarray(s_in), np.asarray(state.hidden_spikes), np.asarray(s_out)])
-        )
-        membranes.append(np.asarray(state.membrane))
-    spikes = np.stack(spikes)
+    spikes, membrane = jax.device_get(_trace(net, jnp.asarray(x, jnp.float32), config))
+    n_in, h = len(x), net.node_alive.shape[-1]
     counts = spikes[:, n_in + h :].sum(axis=0)
     return {
         "spikes": spikes,
-        "membrane": np.stack(membranes),
+        "membrane": membrane,
         "counts": counts,
-        "high": counts >= params.high_spikes,
+        "high": counts >= config.high_spikes,
         "n_inputs": n_in,
         "node_alive": np.asarray(net.node_alive),
-        "mthresh": float(params.mthresh),
+        "mthresh": float(config.snn_mthresh),
     }
 
 

@@ -1,5 +1,7 @@
 """jaxlcs.plots on synthetic curves, summaries and random populations."""
 
+import dataclasses
+import functools
 import json
 
 import jax
@@ -107,8 +109,10 @@ def test_load_experiment_and_missing_folder(tmp_path):
     assert exp.curves["snn"]["exploit_steps"].shape == (2, 40)
 
 
+@functools.cache
 def random_population(net="snn", env="gridworld", n_inputs=2, seed=0):
-    """Every slot alive with a random network (as covering makes them) and random predictions."""
+    """Every slot alive with a random network (as covering makes them) and random predictions.
+    Cached: the population and the kernels compiled for it serve every test."""
     config = XCSFConfig(net=net, N=24, max_hidden=3)
 
     @jax.jit  # eager, these few ops take seconds
@@ -142,7 +146,8 @@ def test_policy_map_agrees_with_action_sets(net, env):
     if aset["action"] >= 0:
         table = xcsf.decode_table(env)
         pop = jax.tree.map(jnp.asarray, insp.pop)
-        match, act = xcsf.match_and_act(pop.net, pop.alive, jnp.asarray(x), table, insp.config)
+        match_and_act = jax.jit(xcsf.match_and_act, static_argnums=4)
+        match, act = match_and_act(pop.net, pop.alive, jnp.asarray(x), table, insp.config)
         assert np.all(np.asarray(match)[aset["indices"]])
         assert np.all(np.asarray(act)[aset["indices"]] == aset["action"])
         nums = np.asarray(insp.pop.num)[aset["indices"]]
@@ -153,32 +158,34 @@ def test_policy_map_agrees_with_action_sets(net, env):
 
 
 def test_empty_population_matches_nothing():
-    insp = random_population()
-    insp.pop = insp.pop.replace(alive=np.zeros_like(insp.pop.alive))
-    assert np.all(plots.policy_map(insp, resolution=3)["actions"] == -1)
+    insp = random_population("snn", "gridworld")
+    insp = dataclasses.replace(insp, pop=insp.pop.replace(alive=np.zeros_like(insp.pop.alive)))
+    assert np.all(plots.policy_map(insp, resolution=6)["actions"] == -1)
     fig = plots.plot_action_set(insp, [0.5, 0.5])
     assert "no classifier matches this input" in axis_texts(fig)
 
 
 def test_spike_trace_matches_rollout_and_raster():
-    insp = random_population()
+    insp = random_population("snn", "gridworld")
     x = [0.3, 0.8]
+    params = snn.SNNParams.from_config(insp.config)
+    state = snn.initial_state(len(insp.pop.num), 2, 3, params.c_ini)
+    counts = jax.vmap(snn.rollout, (0, None, 0, None))(insp.pop.net, jnp.asarray(x), state, params)[
+        0
+    ]
     for i in range(4):
-        net = jax.tree.map(lambda a, i=i: jnp.asarray(a[i]), insp.pop.net)
-        params = snn.SNNParams.from_config(insp.config)
-        state = jax.tree.map(lambda a: a[0], snn.initial_state(1, 2, 3, params.c_ini))
-        counts, _ = snn.rollout(net, jnp.asarray(x), state, params)
+        net = jax.tree.map(lambda a, i=i: a[i], insp.pop.net)
         tr = plots.spike_trace(net, x, insp.config)
-        np.testing.assert_array_equal(tr["counts"], np.asarray(counts))
+        np.testing.assert_array_equal(tr["counts"], np.asarray(counts[i]))
         assert tr["spikes"].shape == (insp.config.window, 2 + 3 + 3)
     fig = plots.plot_spike_raster(insp, x)
     assert "classifier #" in fig.axes[0].get_title()
     with pytest.raises(ValueError, match="spiking"):
-        plots.plot_spike_raster(random_population("mlp"), x)
+        plots.plot_spike_raster(dataclasses.replace(insp, config=XCSFConfig(net="mlp")), x)
 
 
 def test_draw_network_draws_enabled_links_only():
-    insp = random_population()
+    insp = random_population("snn", "gridworld")
     fig = Figure()
     ax = fig.subplots()
     row = jax.tree.map(lambda a: np.asarray(a[0]), insp.pop.net)
