@@ -4,7 +4,8 @@ format its experiment writes, and fails on any error.
 The results are synthetic but written by the experiment scripts' own writers (grid_nxcsf's
 `summarise_config` and `save_curves`, grid_qlearning's), so the notebooks read the real layout.
 Under TCS the curves also hold `exploit_formations` (SPEC 4.10). One slow test runs a tiny real
-grid_nxcsf experiment instead.
+grid_nxcsf experiment instead, in a fresh kernel; the others share one kernel, its namespace
+reset before each notebook.
 """
 
 import dataclasses
@@ -148,18 +149,41 @@ def make_results(tmp_path: Path, notebook: str, checkpoint_env: str | None = Non
     return folder
 
 
-def execute(notebook: str, **params):
-    """Run a notebook with `params` set after its parameters cell; returns the executed notebook."""
+def client_for(nb) -> NotebookClient:
+    return NotebookClient(
+        nb, timeout=180, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}
+    )
+
+
+def kernel_env() -> dict:
+    """The kernel runs in notebooks/, as Jupyter would; the checkout goes first on its path so it
+    imports this tree's packages whatever is installed."""
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
+    return {**os.environ, "PYTHONPATH": path}
+
+
+@pytest.fixture(scope="module")
+def kernel():
+    """One kernel for the module's notebooks (a kernel's start and imports cost seconds each);
+    `execute` clears its namespace before every notebook."""
+    client = client_for(nbformat.v4.new_notebook())
+    with client.setup_kernel(env=kernel_env()):
+        yield client
+
+
+def execute(notebook: str, kernel: NotebookClient | None = None, **params):
+    """Run a notebook with `params` set after its parameters cell, in `kernel` after a namespace
+    reset, or in a fresh kernel; returns the executed notebook. Raises CellExecutionError."""
     nb = nbformat.read(NOTEBOOKS / f"{notebook}.ipynb", as_version=4)
     i = next(i for i, c in enumerate(nb.cells) if "parameters" in c.metadata.get("tags", []))
     nb.cells.insert(i + 1, new_code_cell("\n".join(f"{k} = {v!r}" for k, v in params.items())))
-    client = NotebookClient(
-        nb, timeout=180, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}
-    )
-    # The kernel runs in notebooks/, as Jupyter would; the checkout goes first on its path so it
-    # imports this tree's packages whatever is installed.
-    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
-    client.execute(env={**os.environ, "PYTHONPATH": path})
+    if kernel is None:
+        client_for(nb).execute(env=kernel_env())
+        return nb
+    nb.cells.insert(0, new_code_cell("%reset -f"))
+    kernel.nb = nb
+    for index, cell in enumerate(nb.cells):
+        kernel.execute_cell(cell, index)
     return nb
 
 
@@ -180,9 +204,9 @@ def test_notebooks_are_saved_without_outputs():
         assert "parameters" in code[0].metadata.get("tags", []), name
 
 
-def run_and_count_figures(tmp_path, notebook, checkpoint_env=None):
+def run_and_count_figures(tmp_path, notebook, checkpoint_env=None, kernel=None):
     folder = make_results(tmp_path, notebook, checkpoint_env)
-    nb = execute(notebook, RESULTS=str(folder), RESOLUTION=8)
+    nb = execute(notebook, kernel, RESULTS=str(folder), RESOLUTION=8)
     configs = FAMILIES.get(notebook, (["a", "b"], False))[0]
     inspect = 3 if checkpoint_env else 0  # policy map, action set, spike raster
     assert len(outputs(nb, "image/png")) == len(configs) + inspect
@@ -190,8 +214,8 @@ def run_and_count_figures(tmp_path, notebook, checkpoint_env=None):
 
 
 @pytest.mark.parametrize("notebook", [*FAMILIES, "grid_qlearning"])
-def test_notebook_runs_on_its_results(tmp_path, notebook):
-    run_and_count_figures(tmp_path, notebook, CHECKPOINTS.get(notebook))
+def test_notebook_runs_on_its_results(tmp_path, notebook, kernel):
+    run_and_count_figures(tmp_path, notebook, CHECKPOINTS.get(notebook), kernel)
 
 
 @pytest.mark.slow
@@ -199,9 +223,9 @@ def test_mountain_car_notebook_looks_inside_a_population(tmp_path):
     run_and_count_figures(tmp_path, "mountain_car", "mountain-car")
 
 
-def test_missing_results_folder_fails_with_its_command(tmp_path):
+def test_missing_results_folder_fails_with_its_command(tmp_path, kernel):
     with pytest.raises(CellExecutionError, match=r"does not exist.*experiments.grid_tcs --quick"):
-        execute("grid_tcs", RESULTS=str(tmp_path / "nowhere"))
+        execute("grid_tcs", kernel, RESULTS=str(tmp_path / "nowhere"))
 
 
 @pytest.mark.slow
