@@ -28,7 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
-from matplotlib.patches import FancyArrowPatch, Patch
+from matplotlib.patches import Circle, FancyArrowPatch, Patch
 
 from jaxlcs import metrics, snn, xcsf
 from jaxlcs.config import XCSFConfig
@@ -623,8 +623,9 @@ def draw_network(
     ax, net, n_inputs: int, kind: str, input_names: Sequence[str] | None = None
 ) -> None:
     """One classifier's network: inputs, alive hidden neurons and the three outputs as nodes,
-    enabled links as arrows (red excitatory, blue inhibitory; width ~ |weight|). A hidden
-    neuron's self-loop is a ring around it. `net` is one row of `Networks` (numpy)."""
+    enabled links as arrows (red excitatory, blue inhibitory; width ~ |weight|), inhibitory
+    hidden neurons filled blue. A hidden neuron's self-loop is a ring around it. `net` is one
+    row of `Networks` (numpy)."""
     h = net.node_alive.shape[-1]
     alive = np.flatnonzero(net.node_alive)
     w = (
@@ -648,7 +649,7 @@ def draw_network(
         color = "tab:red" if w[t, s] >= 0 else "tab:blue"
         width = 0.5 + 2.5 * abs(w[t, s]) / scale
         if src == dst:
-            ax.add_patch(_ring(pos[src], color, width))
+            ax.add_patch(Circle(pos[src], 0.06, fill=False, ec=color, lw=width, zorder=2))
             continue
         rad = 0.35 if src[0] == dst[0] == "hid" else 0.0
         ax.add_patch(
@@ -665,26 +666,20 @@ def draw_network(
                 shrinkB=7,
             )
         )
-    labels = list(input_names or [f"x{i}" for i in range(n_inputs)])
+    names = {
+        "in": list(input_names or [f"x{i}" for i in range(n_inputs)]),
+        "out": ["o1", "o2", "dm"],
+    }
     for (layer, i), (px, py) in pos.items():
-        inhibitory = layer == "hid" and net.node_sign[i] < 0
-        face = {"in": "0.9", "hid": "lightsteelblue" if inhibitory else "mistyrose", "out": "0.75"}[
-            layer
-        ]
-        text = (
-            labels[i] if layer == "in" else (f"h{i}" if layer == "hid" else ("o1", "o2", "dm")[i])
-        )
+        if layer == "hid":
+            text, face = f"h{i}", "lightsteelblue" if net.node_sign[i] < 0 else "mistyrose"
+        else:
+            text, face = names[layer][i], "0.9" if layer == "in" else "0.75"
         ax.scatter([px], [py], s=260, c=face, edgecolors="k", zorder=3)
         ax.text(px, py, text, ha="center", va="center", fontsize=7, zorder=4)
     ax.set_xlim(-0.15, 1.15)
     ax.set_ylim(0.0, 1.0)
     ax.set_axis_off()
-
-
-def _ring(center, color, width):
-    from matplotlib.patches import Circle
-
-    return Circle(center, 0.06, fill=False, ec=color, lw=width, zorder=2)
 
 
 def plot_action_set(insp: Inspect, x: Sequence[float], max_shown: int = 6) -> Figure:
