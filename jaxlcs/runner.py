@@ -26,7 +26,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import envs
-from jaxlcs import ga, metrics, xcsf
+from jaxlcs import ga, metrics, tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import empty, population_stats
 
@@ -41,7 +41,7 @@ STAT_NAMES = (
     "omega",
     "tau",
 )
-CHECKPOINT_VERSION = 1
+CHECKPOINT_VERSION = 2  # 2: SeedState gained the TCS fields
 
 
 def _host_rng(seed: int) -> np.random.Generator:
@@ -92,7 +92,7 @@ def _build(env_name: str, config: XCSFConfig, probes: bool, params) -> _Compiled
 
     def insert_one(s, net_rows, rates, pred_w, params, valid):
         key = jax.random.fold_in(s.key, 0x47A)
-        pop = xcsf.insert_offspring(
+        pop, born = xcsf.insert_offspring(
             s.pop,
             key,
             net_rows,
@@ -103,7 +103,7 @@ def _build(env_name: str, config: XCSFConfig, probes: bool, params) -> _Compiled
             config,
             config.merge_on == "genome",
         )
-        return s.replace(pop=pop, prev_mask=s.prev_mask & pop.alive)
+        return k.forget_born(s.replace(pop=pop), born)
 
     return _Compiled(
         kernels=k,
@@ -171,10 +171,10 @@ class Run:
         self.trials_done = np.zeros(s_count, np.int64)  # all trial types
         self.ee_done = np.zeros(s_count, np.int64)  # explore + exploit
         self.steps_taken = 0
-        self.counters = {
-            name: np.zeros(s_count, np.int64)
-            for name in ("ga_events", "growth_refused", "removal_refused", "cover_failures")
-        }
+        counter_names = ["ga_events", "growth_refused", "removal_refused", "cover_failures"]
+        if config.tcs:
+            counter_names += [*tcs.REASONS, "action_switches"]
+        self.counters = {name: np.zeros(s_count, np.int64) for name in counter_names}
         self.curves: list[dict[str, list]] = [
             {
                 "explore_steps": [],
@@ -182,6 +182,11 @@ class Run:
                 "probe_steps": [],
                 "probe_opt": [],
                 "probe_optimal": [],
+                **(
+                    {f"{k}_formations": [] for k in ("explore", "exploit", "probe")}
+                    if config.tcs
+                    else {}
+                ),
                 "stats_trial": [],
                 **{n: [] for n in STAT_NAMES},
             }
@@ -202,6 +207,10 @@ class Run:
         self.steps_taken += 1
         active = ~self.finished
         self.counters["cover_failures"] += out.cover_failed & active
+        if self.config.tcs:
+            for i, name in enumerate(tcs.REASONS):
+                self.counters[name] += (out.reason == i) & active
+            self.counters["action_switches"] += out.switched & active
         events = out.ga & active[:, None]
         if events.any():
             self._run_ga(events, out.parents)
@@ -253,12 +262,21 @@ class Run:
             mode = int(out.mode[s])
             steps = int(out.steps[s])
             self.trials_done[s] += 1
+            kind = {xcsf.EXPLORE: "explore", xcsf.EXPLOIT: "exploit", xcsf.PROBE: "probe"}[mode]
+            if self.config.tcs:
+                c[f"{kind}_formations"].append(int(out.formations[s]))
             if mode == xcsf.PROBE:
+                opt = int(out.opt[s])
+                optimal = bool(out.goal[s]) and steps == opt
+                if self.config.tcs:  # and the fewest [M] formations (SPEC 5.2)
+                    optimal &= int(out.formations[s]) == int(
+                        tcs.optimal_formations(opt, self.config.timeout)
+                    )
                 c["probe_steps"].append(steps)
-                c["probe_opt"].append(int(out.opt[s]))
-                c["probe_optimal"].append(bool(out.goal[s]) and steps == int(out.opt[s]))
+                c["probe_opt"].append(opt)
+                c["probe_optimal"].append(optimal)
                 continue
-            c["explore_steps" if mode == xcsf.EXPLORE else "exploit_steps"].append(steps)
+            c[f"{kind}_steps"].append(steps)
             self.ee_done[s] += 1
             if self.ee_done[s] % self.record_every == 0:
                 if stats is None:

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxlcs import networks
+from jaxlcs import networks, tcs
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import Networks, Population, random_networks
 
@@ -249,11 +249,14 @@ def cover(
     table: jax.Array,
     n_actions: int,
     config: XCSFConfig,
-) -> tuple[Population, jax.Array, jax.Array, jax.Array]:
+    active: jax.Array | bool = True,
+) -> tuple[Population, jax.Array, jax.Array, jax.Array, jax.Array]:
     """Covering (SPEC 1.3): for each action without an advocate in [M], generate random networks in
     batches of `cover_batch` until one matches x and advocates it; insert it into [P] and [M], then
-    delete while sum(num) > N. Returns (pop, match, act, failed) where failed is True if
-    `cover_max_tries` candidates did not fill every action."""
+    delete while sum(num) > N. Nothing happens where `active` is False (a TCS step that keeps its
+    [A]). Returns (pop, match, act, failed, born): failed is True if `cover_max_tries` candidates
+    did not fill every action; born [C] marks the slots written (a slot freed by deletion and
+    reused holds a new classifier, so masks of older sets must drop it)."""
     n_inputs = x.shape[-1]
     batch = config.cover_batch
     max_rounds = max(1, -(-config.cover_max_tries // batch))
@@ -263,12 +266,14 @@ def cover(
         adv = (act[:, None] == jnp.arange(n_actions)) & (match & alive)[:, None]
         return ~jnp.any(adv, axis=0)
 
+    active = jnp.asarray(active)
+
     def cond(carry):
-        p, m, a, _, rounds = carry
-        return jnp.any(missing(m, a, p.alive)) & (rounds < max_rounds)
+        p, m, a, _, _, rounds = carry
+        return active & jnp.any(missing(m, a, p.alive)) & (rounds < max_rounds)
 
     def body(carry):
-        p, m, a, k, rounds = carry
+        p, m, a, born, k, rounds = carry
         k, k_net, k_del = jax.random.split(k, 3)
         cand, cand_rates = random_networks(k_net, batch, config, n_inputs)
         c_match, c_act = match_and_act(cand, jnp.ones((batch,), bool), x, table, config)
@@ -292,11 +297,14 @@ def cover(
             )
             m = m.at[slot].set(True, mode="drop")
             a = a.at[slot].set(action, mode="drop")
+            born = born.at[slot].set(True, mode="drop")
         p = delete_until_full(p, k_del, config.N, config)
-        return p, m & p.alive, a, k, rounds + 1
+        return p, m & p.alive, a, born, k, rounds + 1
 
-    pop, match, act, _, _ = jax.lax.while_loop(cond, body, (pop, match, act, key, 0))
-    return pop, match, act, jnp.any(missing(match, act, pop.alive))
+    born = jnp.zeros_like(pop.alive)
+    pop, match, act, born, _, _ = jax.lax.while_loop(cond, body, (pop, match, act, born, key, 0))
+    failed = active & jnp.any(missing(match, act, pop.alive))
+    return pop, match, act, failed, born & pop.alive
 
 
 # --------------------------------------------------------------------------------------------
@@ -311,6 +319,12 @@ class SeedState:
     mode: trial type (EXPLORE, EXPLOIT, PROBE); trial_steps: moves in the current trial;
     trial_opt: optimal moves from the trial's start (-1 where the env has no optimum).
     t: the GA clock, one tick per reinforcement event (SPEC 1.12).
+
+    TCS only (SPEC §4; unused and constant otherwise): aset [C] the action set in control;
+    set_x [I] the state s_A where its [M] formed; chain: whether a set is in control; action: its
+    action; t_i: steps since its [M] formed; formations: [M] formations in this trial;
+    end_set: the environment ended the set (a Khepera bump); mem: the networks' evaluation state
+    (SNN membranes, None for the MLP), reset at trial start and carried between steps (SPEC 2.7).
     """
 
     pop: Population
@@ -325,13 +339,26 @@ class SeedState:
     prev_r: jax.Array
     has_prev: jax.Array
     t: jax.Array
+    aset: jax.Array
+    set_x: jax.Array
+    chain: jax.Array
+    action: jax.Array
+    t_i: jax.Array
+    formations: jax.Array
+    end_set: jax.Array
+    mem: object = None
 
 
 @struct.dataclass
 class StepOut:
     """What the host needs after a step, all small: per seed scalars and index pairs.
 
-    ga: [2] whether the GA runs on ([A]-1, [A]); parents: [2, 2] their parent indices.
+    ga: [2] whether the GA runs on the two sets reinforced this step ([A]-1 and [A]; under TCS the
+    dropped set D and the set at the goal); parents: [2, 2] their parent indices.
+    formations: [M] formations so far in the trial (1 per step without TCS).
+    reason: TCS only, how the set in control was resolved (`jaxlcs.tcs.REASONS`), -1 when a set
+    formed without one in control (trial start); switched: TCS only, a continuing set changed its
+    action (SPEC 4.8).
     """
 
     done: jax.Array
@@ -342,18 +369,25 @@ class StepOut:
     ga: jax.Array
     parents: jax.Array
     cover_failed: jax.Array
+    formations: jax.Array
+    reason: jax.Array
+    switched: jax.Array
+
+
+def _rows(mask: jax.Array, a: jax.Array) -> jax.Array:
+    """A [C] mask shaped to broadcast against a [C, ...] array."""
+    return mask.reshape(mask.shape + (1,) * (a.ndim - mask.ndim))
 
 
 class Kernels:
     """The jittable per-seed functions of one (environment, config) pair.
 
     `env` follows envs' gymnax contract; probes use `env.reset_probe` and `env.optimal_steps`
-    when `probes` is True (SPEC 1.1).
+    when `probes` is True (SPEC 1.1). `config.tcs` switches the step between the multistep XCS
+    loop (SPEC 1.8) and the TCS loop (SPEC §4); everything else is shared.
     """
 
     def __init__(self, env, env_params, env_name: str, config: XCSFConfig, probes: bool):
-        if config.tcs:
-            raise ValueError("tcs=True is not supported by this engine yet (see the TCS issue)")
         self.env = env
         self.env_params = env_params
         self.config = config
@@ -380,28 +414,91 @@ class Kernels:
             opt = jnp.asarray(-1, jnp.int32)
         return obs, state, opt
 
+    def fresh_mem(self, capacity: int):
+        """Evaluation state of a population at trial start (SPEC 2.7); None for the MLP."""
+        return networks.initial_state(self.config.net, capacity, self.n_inputs, self.config)
+
     def init(self, key: jax.Array, pop: Population) -> SeedState:
         """A seed's state at the start of its first (explore) trial."""
         key, k_reset = jax.random.split(key)
         mode = jnp.asarray(EXPLORE, jnp.int32)
         obs, env_state, opt = self._reset(k_reset, mode)
         c = pop.capacity
+        zero = jnp.asarray(0, jnp.int32)
         return SeedState(
             pop=pop,
             env_state=env_state,
             obs=obs,
             key=key,
             mode=mode,
-            trial_steps=jnp.asarray(0, jnp.int32),
+            trial_steps=zero,
             trial_opt=opt,
             prev_mask=jnp.zeros((c,), bool),
             prev_x=jnp.zeros_like(obs),
             prev_r=jnp.asarray(0.0, jnp.float32),
             has_prev=jnp.asarray(False),
             t=jnp.asarray(0.0, jnp.float32),
+            aset=jnp.zeros((c,), bool),
+            set_x=jnp.zeros_like(obs),
+            chain=jnp.asarray(False),
+            action=zero,
+            t_i=zero,
+            formations=zero,
+            end_set=jnp.asarray(False),
+            mem=self.fresh_mem(c) if self.config.tcs else None,
         )
 
+    def refresh_mem(self, mem, rows: jax.Array):
+        """Fresh membranes (SPEC 2.7) for the classifiers where rows [C] is True."""
+        if mem is None:
+            return None
+        fresh = self.fresh_mem(rows.shape[0])
+        return jax.tree.map(lambda f, m: jnp.where(_rows(rows, m), f, m), fresh, mem)
+
+    def forget_born(self, s: SeedState, born: jax.Array) -> SeedState:
+        """Drop slots that now hold a new classifier from the carried sets, and give them fresh
+        membranes (a newborn has not been evaluated yet, SPEC 2.7)."""
+        alive = s.pop.alive & ~born
+        return s.replace(
+            prev_mask=s.prev_mask & alive,
+            aset=s.aset & alive,
+            mem=self.refresh_mem(s.mem, born),
+        )
+
+    def _env_step(self, s: SeedState, key: jax.Array, action: jax.Array):
+        obs2, env_state2, reward, done, info = self.env.step(
+            key, s.env_state, action, self.env_params
+        )
+        goal = done & ~info["truncated"]
+        end_set = jnp.asarray(info.get("bump", False))
+        return obs2, env_state2, reward.astype(jnp.float32), done, goal, end_set
+
+    def _next_trial(self, s: SeedState, key: jax.Array, done, obs2, env_state2):
+        """Mode, observation and env state after the step: a fresh trial where `done`."""
+        mode_next = jnp.where(done, self.next_mode(s.mode), s.mode)
+        r_obs, r_state, r_opt = self._reset(key, mode_next)
+        return dict(
+            env_state=jax.tree.map(lambda a, b: jnp.where(done, a, b), r_state, env_state2),
+            obs=jnp.where(done, r_obs, obs2),
+            mode=mode_next,
+            trial_opt=jnp.where(done, r_opt, s.trial_opt),
+        )
+
+    def _reinforce(self, pop, in_set, x, payoff, do, t, explore, key):
+        """Update a set if `do`, tick the GA clock, decide the GA (explore only, SPEC 1.12, 1.18)
+        and pick its parents. Returns (pop, t, ga, parents)."""
+        cfg = self.config
+        pop = update_set(pop, in_set & do, x, payoff, cfg)
+        t = t + do.astype(t.dtype)
+        ga = do & explore & ga_due(pop, in_set, t, cfg.theta_ga)
+        pop = pop.replace(ts=jnp.where(in_set & ga, t, pop.ts))
+        return pop, t, ga, select_parents(key, pop.fitness, in_set)
+
     def step(self, s: SeedState) -> tuple[SeedState, StepOut]:
+        """One environment step: the TCS loop if `config.tcs`, else the multistep XCS loop."""
+        return self._step_tcs(s) if self.config.tcs else self._step_xcs(s)
+
+    def _step_xcs(self, s: SeedState) -> tuple[SeedState, StepOut]:
         """One environment step of the multistep loop in [BW]'s order (SPEC 1.8).
 
         Form [M] (covering as needed), choose the action, form [A]; update [A]-1 with
@@ -413,10 +510,10 @@ class Kernels:
         pop = s.pop
         x = s.obs
         match, act = match_and_act(pop.net, pop.alive, x, self.table, cfg)
-        pop, match, act, cover_failed = cover(
+        pop, match, act, cover_failed, born = cover(
             pop, k_cover, x, match, act, s.t, self.table, self.n_actions, cfg
         )
-        prev_mask = s.prev_mask & pop.alive
+        prev_mask = s.prev_mask & pop.alive & ~born
         p = predict(pop.pred_w, x, cfg.x0)
         pa, present = prediction_array(p, pop.fitness, match, act, self.n_actions)
         explore = s.mode == EXPLORE
@@ -427,40 +524,27 @@ class Kernels:
         # [A]-1 gets r-1 + gamma max PA (SPEC 1.8 step 2); probes never learn (SPEC 1.1).
         do_prev = s.has_prev & learn & jnp.any(prev_mask)
         payoff = s.prev_r + cfg.gamma * max_prediction(pa, present)
-        pop = update_set(pop, prev_mask & do_prev, s.prev_x, payoff, cfg)
-        t = s.t + do_prev.astype(s.t.dtype)
-        ga_prev = do_prev & explore & ga_due(pop, prev_mask, t, cfg.theta_ga)
-        pop = pop.replace(ts=jnp.where(prev_mask & ga_prev, t, pop.ts))
-        parents_prev = select_parents(k_p1, pop.fitness, prev_mask)
-
-        obs2, env_state2, reward, done, info = self.env.step(
-            k_env, s.env_state, action, self.env_params
+        pop, t, ga_prev, parents_prev = self._reinforce(
+            pop, prev_mask, s.prev_x, payoff, do_prev, s.t, explore, k_p1
         )
-        goal = done & ~info["truncated"]
+
+        obs2, env_state2, reward, done, goal, _ = self._env_step(s, k_env, action)
         # At the goal [A] gets P = r (SPEC 1.8 step 3).
-        do_final = goal & learn
-        pop = update_set(pop, aset & do_final, x, reward, cfg)
-        t = t + do_final.astype(t.dtype)
-        ga_final = do_final & explore & ga_due(pop, aset, t, cfg.theta_ga)
-        pop = pop.replace(ts=jnp.where(aset & ga_final, t, pop.ts))
-        parents_final = select_parents(k_p2, pop.fitness, aset)
+        pop, t, ga_final, parents_final = self._reinforce(
+            pop, aset, x, reward, goal & learn, t, explore, k_p2
+        )
 
         steps = s.trial_steps + 1
-        mode_next = jnp.where(done, self.next_mode(s.mode), s.mode)
-        r_obs, r_state, r_opt = self._reset(k_reset, mode_next)
-        new = SeedState(
+        new = s.replace(
             pop=pop,
-            env_state=jax.tree.map(lambda a, b: jnp.where(done, a, b), r_state, env_state2),
-            obs=jnp.where(done, r_obs, obs2),
             key=key,
-            mode=mode_next,
             trial_steps=jnp.where(done, 0, steps),
-            trial_opt=jnp.where(done, r_opt, s.trial_opt),
             prev_mask=aset & ~done,
             prev_x=x,
-            prev_r=reward.astype(jnp.float32),
+            prev_r=reward,
             has_prev=~done,
             t=t,
+            **self._next_trial(s, k_reset, done, obs2, env_state2),
         )
         out = StepOut(
             done=done,
@@ -470,6 +554,108 @@ class Kernels:
             opt=s.trial_opt,
             ga=jnp.stack([ga_prev, ga_final]),
             parents=jnp.stack([parents_prev, parents_final]),
+            cover_failed=cover_failed,
+            formations=steps,  # without TCS every step forms [M]
+            reason=jnp.asarray(-1, jnp.int32),
+            switched=jnp.asarray(False),
+        )
+        return new, out
+
+    def _step_tcs(self, s: SeedState) -> tuple[SeedState, StepOut]:
+        """One environment step of the TCS loop (SPEC §4).
+
+        The new state is evaluated once, with the membranes carried since trial start. If a set
+        is in control it is resolved (`tcs.resolve`): continuing, it re-selects its action among
+        its members (`tcs.reselect`); dropping, a new [M] forms here (covering as needed), its
+        maxPA pays the dropped set e^(-rho t_i) maxPA at that set's s_A, and a new [A] takes
+        control. Only the members of a continuing set advance their membranes; forming [M]
+        evaluates (and advances) everyone. At the goal the set in control gets e^(-phi t_t) r at
+        its s_A. The GA runs, on the host, on both reinforced sets when exploring.
+        """
+        cfg = self.config
+        keys = jax.random.split(s.key, 9)
+        key, k_res, k_sel, k_cover, k_act, k_env, k_reset, k_p1, k_p2 = keys
+        pop = s.pop
+        x = s.obs
+        explore = s.mode == EXPLORE
+        learn = s.mode != PROBE
+
+        high, mem_new = networks.evaluate(cfg.net, pop.net, x, s.mem, cfg)
+        match = pop.alive & networks.matches(high)
+        act = self.table[networks.decode(high)]
+        p = predict(pop.pred_w, x, cfg.x0)
+
+        aset = s.aset & pop.alive
+        res = tcs.resolve(k_res, aset, match, pop.fitness * p, s.t_i, cfg.timeout, force=s.end_set)
+        form = ~s.chain | res.drop
+        dropped = res.dropped & s.chain
+        # Only evaluated networks advance: everyone when [M] forms, else the members of [A].
+        evaluated = form | aset
+        mem = jax.tree.map(lambda n, o: jnp.where(_rows(evaluated, n), n, o), mem_new, s.mem)
+
+        # A new [M] where the set dropped (or none is in control): cover, PA, choose, [A].
+        pop, match, act, cover_failed, born = cover(
+            pop, k_cover, x, match, act, s.t, self.table, self.n_actions, cfg, active=form
+        )
+        dropped = dropped & pop.alive & ~born
+        p = predict(pop.pred_w, x, cfg.x0)
+        pa, present = prediction_array(p, pop.fitness, match, act, self.n_actions)
+        m_action = choose_action(k_act, pa, present, explore)
+        m_set = match & (act == m_action)
+        # A continuing set re-selects its action among its members.
+        keep = res.keep & pop.alive & ~born
+        c_action, c_set = tcs.reselect(k_sel, keep, act, p, pop.fitness, self.n_actions, explore)
+        action = jnp.where(form, m_action, c_action)
+        in_control = jnp.where(form, m_set, c_set)
+        set_x = jnp.where(form, x, s.set_x)
+
+        # The dropped set: e^(-rho t_i) maxPA of the new [M], predictions at its s_A (SPEC 4.3, 4.9)
+        do_drop = form & learn & jnp.any(dropped)
+        payoff_d = tcs.drop_payoff(max_prediction(pa, present), s.t_i, cfg.rho)
+        pop, t, ga_drop, parents_drop = self._reinforce(
+            pop, dropped, s.set_x, payoff_d, do_drop, s.t, explore, k_p1
+        )
+
+        obs2, env_state2, reward, done, goal, end_set = self._env_step(s, k_env, action)
+        steps = s.trial_steps + 1
+        formations = s.formations + form.astype(jnp.int32)
+        t_i = jnp.where(form, 0, s.t_i) + 1
+        t_t = formations if cfg.tcs_time_base == "formations" else steps
+        # At the goal the set in control gets e^(-phi t_t) r at its s_A (SPEC 4.4).
+        payoff_g = tcs.goal_payoff(reward, t_t, cfg.phi)
+        pop, t, ga_goal, parents_goal = self._reinforce(
+            pop, in_control, set_x, payoff_g, goal & learn, t, explore, k_p2
+        )
+
+        # Membranes reset at trial start (SPEC 4.1) and start fresh in newborns.
+        mem = self.refresh_mem(mem, born | done)
+        zero = jnp.asarray(0, jnp.int32)
+        new = s.replace(
+            pop=pop,
+            key=key,
+            trial_steps=jnp.where(done, 0, steps),
+            t=t,
+            aset=in_control & ~done,
+            set_x=set_x,
+            chain=~done,
+            action=action,
+            t_i=jnp.where(done, zero, t_i),
+            formations=jnp.where(done, zero, formations),
+            end_set=end_set & ~done,
+            mem=mem,
+            **self._next_trial(s, k_reset, done, obs2, env_state2),
+        )
+        out = StepOut(
+            ga=jnp.stack([ga_drop, ga_goal]),
+            parents=jnp.stack([parents_drop, parents_goal]),
+            formations=formations,
+            reason=jnp.where(s.chain, res.reason, -1),
+            switched=s.chain & ~res.drop & (c_action != s.action),
+            done=done,
+            goal=goal,
+            mode=s.mode,
+            steps=steps,
+            opt=s.trial_opt,
             cover_failed=cover_failed,
         )
         return new, out
@@ -485,15 +671,16 @@ def insert_offspring(
     valid: jax.Array,
     config: XCSFConfig,
     merge_rates: bool,
-) -> Population:
+) -> tuple[Population, jax.Array]:
     """Insert GA offspring for one seed (SPEC 1.14-1.16, 3.6), in events of two.
 
     net_rows etc.: [E, 2, ...] offspring of E GA events; params: [E, 2, 4] (error, fitness, as, ts);
     valid: [E, 2]. An offspring whose network equals an alive classifier's increments that
     classifier's numerosity; otherwise it takes a free slot. After each event's pair, delete
-    while sum(num) > N.
+    while sum(num) > N. Returns (pop, born) with born [C] the slots that now hold a new classifier.
     """
     n_events = valid.shape[0]
+    born = jnp.zeros_like(pop.alive)
     for e in range(n_events):
         for j in range(2):
             row = jax.tree.map(lambda leaf, e=e, j=j: leaf[e, j], net_rows)
@@ -507,6 +694,7 @@ def insert_offspring(
             slot = jnp.where(ok & (same < 0), first_free(pop.alive), cap)
             err, fit, as_size, ts = (params[e, j, k] for k in range(4))
             pop = write_row(pop, slot, row, rates, pred_w_rows[e, j], err, fit, as_size, ts)
+            born = born.at[slot].set(True, mode="drop")
         key, sub = jax.random.split(key)
         pop = delete_until_full(pop, sub, config.N, config)
-    return pop
+    return pop, born & pop.alive

@@ -128,10 +128,11 @@ def test_cover_fills_every_action_with_matching_advocates(net):
     x = jnp.array([0.3, 0.7])
     table = xcsf.decode_table("gridworld")
     match, act = xcsf.match_and_act(pop.net, pop.alive, x, table, cfg)
-    pop, match, act, failed = xcsf.cover(
+    pop, match, act, failed, born = xcsf.cover(
         pop, jax.random.PRNGKey(0), x, match, act, jnp.float32(0), table, 4, cfg
     )
     assert not bool(failed)
+    np.testing.assert_array_equal(born, pop.alive)  # every classifier was born here
     assert set(np.asarray(act)[np.asarray(match)].tolist()) == {0, 1, 2, 3}
     # The inserted classifiers really match x and advocate what [M] says (re-evaluated).
     m2, a2 = xcsf.match_and_act(pop.net, pop.alive, x, table, cfg)
@@ -150,10 +151,22 @@ def test_cover_reports_failure_when_tries_run_out():
     x = jnp.array([0.3, 0.7])
     table = xcsf.decode_table("gridworld")
     match, act = xcsf.match_and_act(pop.net, pop.alive, x, table, cfg)
-    *_, failed = xcsf.cover(
+    _, _, _, failed, _ = xcsf.cover(
         pop, jax.random.PRNGKey(0), x, match, act, jnp.float32(0), table, 4, cfg
     )
     assert bool(failed)
+
+
+def test_cover_inactive_does_nothing():
+    cfg = XCSFConfig(net="mlp", N=20)
+    pop = empty(cfg, 2, 4)
+    x = jnp.array([0.3, 0.7])
+    table = xcsf.decode_table("gridworld")
+    match, act = xcsf.match_and_act(pop.net, pop.alive, x, table, cfg)
+    out, _, _, failed, born = xcsf.cover(
+        pop, jax.random.PRNGKey(0), x, match, act, jnp.float32(0), table, 4, cfg, active=False
+    )
+    assert not bool(failed) and not np.any(np.asarray(born)) and int(out.num.sum()) == 0
 
 
 def test_insert_offspring_merges_identical_and_inserts_new():
@@ -169,10 +182,11 @@ def test_insert_offspring_merges_identical_and_inserts_new():
     pred_w = jnp.zeros((1, 2, 3))
     params = jnp.tile(jnp.array([0.0, 0.001, 1.0, 5.0]), (1, 2, 1))
     valid = jnp.ones((1, 2), bool)
-    out = xcsf.insert_offspring(
+    out, born = xcsf.insert_offspring(
         pop, jax.random.PRNGKey(0), net_rows, rates, pred_w, params, valid, cfg, False
     )
     np.testing.assert_array_equal(np.asarray(out.num)[:6], [1, 2, 1, 1, 1, 0])
+    np.testing.assert_array_equal(np.asarray(born)[:6], [False] * 4 + [True, False])
     assert float(out.net.weights[4, 0, 0]) == pytest.approx(0.123)
     assert float(out.ts[4]) == 5.0 and float(out.fitness[4]) == pytest.approx(0.001)
 
