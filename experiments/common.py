@@ -83,9 +83,12 @@ def mean_std_text(values: Sequence[float]) -> str:
     return f"{v.mean():.4g} ± {v.std(ddof=1) if v.size > 1 else 0.0:.3g}"
 
 
-def experiment_parser(doc: str | None, quick_help: str, paper_help: str) -> argparse.ArgumentParser:
+def experiment_parser(
+    doc: str | None, quick_help: str, paper_help: str, population: bool = False
+) -> argparse.ArgumentParser:
     """The options every experiment script shares: --quick/--paper, --seeds, --trials, --out,
-    --force, --no-progress. Scripts add their own on top."""
+    --force, --no-progress; with `population`, also --N and --max-hidden (the learner's population
+    size and hidden-neuron cap, overriding the profile's). Scripts add their own on top."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
     prof = ap.add_mutually_exclusive_group()
     prof.add_argument("--quick", action="store_true", help=f"{quick_help} (default)")
@@ -95,4 +98,7 @@ def experiment_parser(doc: str | None, quick_help: str, paper_help: str) -> argp
     ap.add_argument("--out", type=Path, help="results folder")
     ap.add_argument("--force", action="store_true", help="rerun finished configurations")
     ap.add_argument("--no-progress", action="store_true")
+    if population:
+        ap.add_argument("--N", type=int, help="population size")
+        ap.add_argument("--max-hidden", type=int, dest="max_hidden", help="hidden-neuron cap")
     return ap

@@ -35,9 +35,10 @@ def _assert_trees_equal(a, b):
         np.testing.assert_array_equal(x, y)
 
 
-@pytest.mark.parametrize("net", ["snn", "mlp"])
-def test_seed_alone_equals_seed_in_batch_and_repeats(net):
-    cfg = _cfg(net)
+@pytest.mark.parametrize("net, tcs", [("snn", False), ("mlp", False), ("snn", True)])
+def test_seed_alone_equals_seed_in_batch_and_repeats(net, tcs):
+    # TCS reinforces once per action set, not per step: a lower theta_GA lets the GA fire here.
+    cfg = _cfg(net, tcs=tcs, theta_ga=5.0 if tcs else 50.0)
     batch = _run(cfg, [3, 7], 6)
     batch.run(progress=False)
     alone = _run(cfg, [7], 6)
@@ -52,8 +53,9 @@ def test_seed_alone_equals_seed_in_batch_and_repeats(net):
     _assert_trees_equal(_seed_state(alone, 0), _seed_state(again, 0))
 
 
-def test_checkpoint_and_resume_equals_uninterrupted(tmp_path):
-    cfg = _cfg("snn")
+@pytest.mark.parametrize("tcs", [False, True])
+def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs):
+    cfg = _cfg("snn", tcs=tcs, theta_ga=5.0 if tcs else 50.0)
     full = _run(cfg, [1, 2], 8)
     full.run(progress=False)
     part = _run(cfg, [1, 2], 8)
@@ -160,3 +162,20 @@ def test_learns_on_the_grid(net):
     res = run.run(progress=False)
     late = float(np.mean(res["seeds"][0]["curves"]["exploit_steps"][-20:]))
     assert late < 0.5 * random_mean, (late, random_mean)
+
+
+def test_tcs_learns_on_the_grid():
+    # Threshold from measurement: SNN-TCS, N = 200, 100 explore + exploit trials measured 31.2,
+    # 25.9 and 60.3 moves (2.15, 2.15, 4.45 [M] formations) over the last 20 exploit trials for
+    # seeds 0, 1, 2, from 128-192 over the first 10; MLP-TCS seed 0 only reached 143 moves in
+    # that budget (the paper's MLP-TCS is also the slower learner). Half a random policy's mean
+    # (about 93 moves) is the bar, as for the non-TCS engine.
+    random_mean = _random_policy_mean_steps()
+    cfg = XCSFConfig(net="snn", N=200, max_hidden=6, tcs=True)
+    res = Run("gridworld", cfg, seeds=[0], n_trials=100).run(progress=False)
+    curves = res["seeds"][0]["curves"]
+    late = float(np.mean(curves["exploit_steps"][-20:]))
+    assert late < 0.5 * random_mean, (late, random_mean)
+    formations = np.asarray(curves["exploit_formations"])
+    assert np.all(formations >= 1) and np.all(formations <= curves["exploit_steps"])
+    assert float(np.mean(formations[-20:])) < float(np.mean(formations[:10]))

@@ -70,8 +70,8 @@ def fake_run_results(net: str, tcs: bool, rng: np.random.Generator) -> dict:
             }
         )
     config = dataclasses.asdict(XCSFConfig(net="mlp" if net == "mlp" else "snn", tcs=tcs))
-    return {"config": config, "n_trials": 2 * EXPLOIT, "wall_time": 1.0, "steps_taken": 100,
-            "seeds": seeds}  # fmt: skip
+    return {"env": "gridworld", "config": config, "n_trials": 2 * EXPLOIT, "probes": True,
+            "record_every": 50, "wall_time": 1.0, "steps_taken": 100, "seeds": seeds}  # fmt: skip
 
 
 def write_nxcsf_format(folder: Path, name: str, configs, tcs: bool) -> None:

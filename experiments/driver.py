@@ -1,0 +1,226 @@
+"""The loop every N-XCSF / TCS experiment script shares: run each configuration as one batched
+`jaxlcs.runner.Run` over its seeds, checkpoint and resume, save curves and a summary, print a
+table of ours beside the paper's with t-tests.
+
+Layout of an experiment's results folder `<out>/` (what `jaxlcs.plots` and the notebooks read):
+- `summary.json`: {"experiment", "profile", "machine", "configs": {name: entry}}, where an entry
+  has the config, env, n_trials, wall time, seeds, counters and `metrics` (one
+  `jaxlcs.metrics.summarise` dict per Table column);
+- `<name>_curves.npz`: every per-trial curve as an [S, T] array (`Run.results()` curve names);
+- `<name>.ckpt` while a configuration runs (resumed on restart), renamed `<name>.final.ckpt` when it
+  finishes, so the notebooks can look inside the final population.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from experiments.common import format_table, machine_info, mean_std_text, read_json, write_json
+from jaxlcs import metrics
+from jaxlcs.config import XCSFConfig
+from jaxlcs.runner import Run
+
+# Table column -> final population statistic of `Run.results()`.
+METRIC_SOURCE = {
+    "mutation": "mu",
+    "neurons": "connected",
+    "connectivity": "connectivity",
+    "macroclassifiers": "macroclassifiers",
+}
+COLUMNS = ("stability", *METRIC_SOURCE, "final_exploit_steps", "final_exploit_formations")
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """One configuration of an experiment: a name (the summary key), an env and a config."""
+
+    name: str
+    env: str
+    config: XCSFConfig
+    env_params: object = None
+
+
+def per_seed_metrics(results: dict) -> dict[str, list]:
+    """Table columns per seed from `Run.results()`; stability is None for unstabilised seeds.
+    final_exploit_*: the mean over the last 10% of exploit trials (formations under TCS only)."""
+    seeds = results["seeds"]
+    out = {
+        "stability": [
+            s["time_to_stability"] if s["stabilised"] and results.get("probes", True) else None
+            for s in seeds
+        ],
+        "stabilised": [s["stabilised"] for s in seeds],
+    }
+    for col, stat in METRIC_SOURCE.items():
+        out[col] = [s["final"][stat] for s in seeds]
+    tail = max(1, results["n_trials"] // 20)  # the last 10% of exploit trials
+    for col, curve in (
+        ("final_exploit_steps", "exploit_steps"),
+        ("final_exploit_formations", "exploit_formations"),
+    ):
+        if curve in seeds[0]["curves"]:
+            out[col] = [float(np.mean(s["curves"][curve][-tail:])) for s in seeds]
+    return out
+
+
+def save_curves(path: Path, results: dict) -> None:
+    """Per-seed curves as [S, T] arrays (every seed runs the same number of each trial type)."""
+    keys = results["seeds"][0]["curves"].keys()
+    arrays = {k: np.stack([s["curves"][k] for s in results["seeds"]]) for k in keys}
+    arrays["seeds"] = np.array([s["seed"] for s in results["seeds"]])
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def summarise_config(results: dict) -> dict:
+    m = per_seed_metrics(results)
+    counters = [k for k in results["seeds"][0] if k not in ("seed", "curves", "final")]
+    counters = [k for k in counters if k not in ("time_to_stability", "stabilised")]
+    entry = {
+        "env": results["env"],
+        "config": results["config"],
+        "n_trials": results["n_trials"],
+        "probes": results.get("probes", True),
+        "wall_time_s": results["wall_time"],
+        "env_steps": results["steps_taken"],
+        "seeds": [s["seed"] for s in results["seeds"]],
+        "counters": {k: [s[k] for s in results["seeds"]] for k in counters},
+        "stabilised": m["stabilised"],
+        "metrics": {},
+    }
+    for col in COLUMNS:
+        if col in m:
+            vals = [np.nan if v is None else v for v in m[col]]
+            entry["metrics"][col] = metrics.summarise(vals)
+    return entry
+
+
+def _values(entry: dict, col: str) -> list[float] | None:
+    if col not in entry["metrics"]:
+        return None
+    return [np.nan if v is None else v for v in entry["metrics"][col]["values"]]
+
+
+def table(summary: dict, names: Sequence[str], paper: dict) -> str:
+    """Ours (mean ± std over seeds) beside the paper's, with the two-sample t-test p-value of the
+    first two configurations (unstabilised seeds dropped, as `metrics.ttest`)."""
+    names = [n for n in names if n in summary.get("configs", {})]
+    header = ["metric", *[f"{n} (ours)" for n in names], *[f"{n} (paper)" for n in names]]
+    header += ["p (ours)", "p (paper)"]
+    rows = []
+    for col in COLUMNS:
+        vals = [_values(summary["configs"][n], col) for n in names]
+        if all(v is None for v in vals):
+            continue
+        ours = []
+        for n, v in zip(names, vals, strict=True):
+            text = "n/a" if v is None else mean_std_text(v)
+            if col == "stability" and v is not None:
+                text += f" ({summary['configs'][n]['metrics'][col]['n']}/{len(v)} stable)"
+            ours.append(text)
+        paper_vals = [str(paper.get(col, {}).get(n, "")) for n in names]
+        p_ours = ""
+        if len(names) == 2 and all(v is not None for v in vals):
+            _, p, _, _ = metrics.ttest(*vals)
+            p_ours = "n/a" if not np.isfinite(p) else f"{p:.3g}"
+        rows.append([col, *ours, *paper_vals, p_ours, str(paper.get(col, {}).get("p", ""))])
+    return format_table(header, rows)
+
+
+def run_specs(
+    experiment: str,
+    profile: str,
+    specs: Sequence[Spec],
+    out: Path,
+    n_seeds: int,
+    n_trials: int,
+    force: bool = False,
+    progress: bool = True,
+    probes: bool = True,
+) -> dict:
+    """Run every spec not finished earlier (resuming from its checkpoint), saving as it goes.
+
+    A finished configuration is in `summary.json` and is skipped unless `force`. A checkpoint for
+    other settings (config, trials, seeds) is set aside and the configuration starts afresh.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    summary_path = out / "summary.json"
+    summary = read_json(summary_path)
+    summary.setdefault("configs", {})
+    summary.update(experiment=experiment, profile=profile, machine=machine_info())
+    for spec in specs:
+        if spec.name in summary["configs"] and not force:
+            print(f"{spec.name}: finished earlier, skipping (use --force to rerun)")
+            continue
+        ckpt = out / f"{spec.name}.ckpt"
+        run = None
+        if ckpt.exists() and not force:
+            run = Run.load(ckpt)
+            same = (
+                run.config == spec.config
+                and run.env_name == spec.env
+                and run.n_trials == n_trials
+                and len(run.seeds) == n_seeds
+            )
+            if not same:
+                print(f"{spec.name}: checkpoint {ckpt} is for other settings; starting afresh")
+                run = None
+            else:
+                done = int(run.trials_done.sum())
+                print(f"{spec.name}: resuming from {ckpt} ({done} trials done)")
+        if run is None:
+            run = Run(
+                spec.env,
+                spec.config,
+                seeds=list(range(n_seeds)),
+                n_trials=n_trials,
+                probes=probes,
+                env_params=spec.env_params,
+            )
+        results = run.run(progress=progress, checkpoint=ckpt, desc=f"{spec.name} {spec.env}")
+        save_curves(out / f"{spec.name}_curves.npz", results)
+        summary["configs"][spec.name] = summarise_config(results)
+        write_json(summary_path, summary)
+        os.replace(ckpt, out / f"{spec.name}.final.ckpt")
+    return summary
+
+
+def profile_of(args, profiles: dict) -> tuple[str, dict]:
+    """The profile an `experiment_parser` command line asked for (--quick is the default)."""
+    name = "paper" if args.paper else "quick"
+    return name, profiles[name]
+
+
+def run_profile(
+    experiment: str, args, profiles: dict, specs: Sequence[Spec], names: Sequence[str], paper: dict
+) -> dict:
+    """`run_specs` with the seeds, trials and folder of the command line's profile, then the
+    table. Profiles map "quick"/"paper" to at least {"seeds", "trials"}."""
+    name, profile = profile_of(args, profiles)
+    out = args.out or Path("results") / f"{experiment}-{name}"
+    summary = run_specs(
+        experiment,
+        name,
+        specs,
+        out,
+        args.seeds or profile["seeds"],
+        args.trials or profile["trials"],
+        args.force,
+        not args.no_progress,
+        probes=profile.get("probes", True),
+    )
+    return finish(summary, names, paper, out)
+
+
+def finish(summary: dict, names: Sequence[str], paper: dict, out: Path) -> dict:
+    print(table(summary, names, paper))
+    print(f"results in {out}")
+    sys.stdout.flush()
+    return summary

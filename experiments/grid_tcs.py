@@ -1,0 +1,71 @@
+"""Spiking vs MLP TCS on the noisy continuous grid world (paper Sect. 8.1, Table 2).
+
+    python -m experiments.grid_tcs --quick                    # minutes on 2 CPU cores
+    python -m experiments.grid_tcs --paper                    # N = 20000, 20000 trials, 10 seeds
+    python -m experiments.grid_tcs --quick --time-base both   # both readings of t_t (SPEC 8.2)
+
+TCS with phi 0.45, rho 0.005, timeout 20 and the Sect. 7 parameters otherwise. Steps-to-goal
+counts [M] formations (SPEC 4.10); an optimal probe takes n* moves in ceil(n*/20) = 2 formations
+(SPEC 5.2). The payoff's t_t counts [M] formations by default; `--time-base steps` counts discrete
+steps, `both` runs both (configurations "<net>" and "<net>-steps"). Results, checkpoints and
+resumption as `experiments.driver`.
+"""
+
+from __future__ import annotations
+
+import sys
+
+from experiments import driver
+from experiments.common import experiment_parser
+from jaxlcs.config import XCSFConfig
+
+ENV = "gridworld"
+DEFAULT_TIME_BASE = XCSFConfig.tcs_time_base
+PROFILES = {
+    "quick": {"N": 300, "trials": 600, "seeds": 2, "max_hidden": 6},
+    "paper": {"N": 20000, "trials": 20000, "seeds": 10, "max_hidden": 16},
+}
+# Paper Table 2 (means of 10 runs) and its p-values for SNN vs MLP.
+PAPER = {
+    "stability": {"mlp": 5687.5, "snn": 5637.67, "p": 0.57},
+    "mutation": {"mlp": 0.43, "snn": 0.25, "p": 1.5e-4},
+    "neurons": {"mlp": 2.09, "snn": 2.40, "p": 0.51},
+    "connectivity": {"mlp": 83.93, "snn": 86.13, "p": 0.065},
+    "macroclassifiers": {"mlp": 18148.1, "snn": 16552.25, "p": 1.5e-3},
+}
+TCS = {"phi": 0.45, "rho": 0.005, "timeout": 20}
+
+
+def config_name(net: str, base: str) -> str:
+    return net if base == DEFAULT_TIME_BASE else f"{net}-{base}"
+
+
+def make_config(net: str, n: int, max_hidden: int, base: str = DEFAULT_TIME_BASE) -> XCSFConfig:
+    return XCSFConfig(net=net, N=n, max_hidden=max_hidden, tcs=True, tcs_time_base=base, **TCS)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = experiment_parser(
+        __doc__, "the quick profile", "N=20000, 20000 trials, 10 seeds", population=True
+    )
+    ap.add_argument("--net", choices=["snn", "mlp", "both"], default="both")
+    ap.add_argument(
+        "--time-base", choices=["formations", "steps", "both"], default=DEFAULT_TIME_BASE
+    )
+    args = ap.parse_args(argv)
+    _, profile = driver.profile_of(args, PROFILES)
+    nets = ["snn", "mlp"] if args.net == "both" else [args.net]
+    bases = ["formations", "steps"] if args.time_base == "both" else [args.time_base]
+    n = args.N or profile["N"]
+    max_hidden = args.max_hidden or profile["max_hidden"]
+    specs = [
+        driver.Spec(config_name(net, b), ENV, make_config(net, n, max_hidden, b))
+        for b in bases
+        for net in nets
+    ]
+    names = sorted(s.name for s in specs)
+    return driver.run_profile("grid_tcs", args, PROFILES, specs, names, PAPER)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

@@ -1,0 +1,79 @@
+"""The TCS experiment scripts end to end on tiny profiles: configs, files, table, skip, resume."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments import grid_tcs, grid_tcs_small_step, mountain_car
+from jaxlcs.runner import Run
+
+TINY = ["--trials", "4", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
+
+
+def _summary(out):
+    return json.loads((out / "summary.json").read_text())
+
+
+def test_grid_tcs_tiny_writes_results_with_formations_and_skips(tmp_path, capsys):
+    out = tmp_path / "tcs"
+    grid_tcs.main([*TINY, "--net", "snn", "--time-base", "both", "--out", str(out)])
+    summary = _summary(out)
+    assert set(summary["configs"]) == {"snn", "snn-steps"}
+    for name, base in (("snn", "formations"), ("snn-steps", "steps")):
+        entry = summary["configs"][name]
+        assert entry["config"]["tcs"] is True and entry["config"]["tcs_time_base"] == base
+        assert entry["config"]["timeout"] == 20 and entry["config"]["phi"] == 0.45
+        assert "final_exploit_formations" in entry["metrics"]
+        assert len(entry["counters"]["drop_timeout"]) == 2  # TCS resolution counts per seed
+        curves = np.load(out / f"{name}_curves.npz")
+        assert curves["exploit_formations"].shape == (2, 2)
+        # A trial forms at least one [M] and no more [M]s than moves.
+        f, s = curves["exploit_formations"], curves["exploit_steps"]
+        assert np.all((f >= 1) & (f <= s))
+        assert (out / f"{name}.final.ckpt").exists() and not (out / f"{name}.ckpt").exists()
+    assert "stability" in capsys.readouterr().out
+    grid_tcs.main([*TINY, "--net", "snn", "--time-base", "both", "--out", str(out)])
+    assert "finished earlier, skipping" in capsys.readouterr().out
+
+
+def test_grid_tcs_resumes_an_interrupted_configuration(tmp_path, capsys):
+    out = tmp_path / "tcs"
+    out.mkdir()
+    config = grid_tcs.make_config("mlp", 60, 4)
+    run = Run(grid_tcs.ENV, config, seeds=[0, 1], n_trials=4)
+    while run.trials_done.min() < 2:
+        run.step()
+    run.save(out / "mlp.ckpt")
+    grid_tcs.main([*TINY, "--net", "mlp", "--out", str(out)])
+    assert "resuming" in capsys.readouterr().out
+    assert _summary(out)["configs"]["mlp"]["seeds"] == [0, 1]
+
+
+def test_small_step_specs_follow_the_paper():
+    specs = {s.name: s for s in grid_tcs_small_step.specs(100, 4, baselines=True)}
+    assert specs["step0.05"].env == "gridworld" and specs["step0.05"].config.timeout == 20
+    small = specs["step0.005"]
+    assert small.env == "gridworld-small-step" and small.config.timeout == 200
+    assert small.config.tcs and small.config.net == "snn"
+    assert not specs["snn-xcs-step0.005"].config.tcs
+    assert specs["mlp-tcs-step0.005"].config.net == "mlp"
+    assert specs["mlp-tcs-step0.005"].config.timeout == 200
+
+
+@pytest.mark.slow
+def test_small_step_tiny_run(tmp_path):
+    out = tmp_path / "small"
+    grid_tcs_small_step.main([*TINY, "--out", str(out)])
+    assert set(_summary(out)["configs"]) == {"step0.05", "step0.005"}
+
+
+def test_mountain_car_tiny_has_no_probes(tmp_path):
+    out = tmp_path / "mc"
+    mountain_car.main([*TINY, "--out", str(out)])
+    entry = _summary(out)["configs"]["snn"]
+    assert entry["probes"] is False and entry["env"] == "mountain-car"
+    assert entry["config"]["timeout"] == 200
+    assert entry["metrics"]["stability"]["n"] == 0  # no probe start, no time to stability
+    curves = np.load(out / "snn_curves.npz")
+    assert curves["exploit_formations"].shape == (2, 2)
