@@ -120,7 +120,9 @@ class Run:
 
     n_trials counts explore + exploit trials per seed (the paper's 20000); with probes each
     exploit trial is followed by a probe (SPEC 1.1), so a seed runs n_trials + n_trials // 2 trials.
-    Curves of the population's structure are recorded every `record_every` explore + exploit trials.
+    Curves of the population's structure are recorded every `record_every` explore + exploit trials
+    and after the last one (so `final` is the final population's even when n_trials is not a
+    multiple).
     """
 
     def __init__(
@@ -278,7 +280,7 @@ class Run:
                 continue
             c[f"{kind}_steps"].append(steps)
             self.ee_done[s] += 1
-            if self.ee_done[s] % self.record_every == 0:
+            if self.ee_done[s] % self.record_every == 0 or self.ee_done[s] == self.n_trials:
                 if stats is None:
                     stats = jax.device_get(self._stats(self.state.pop))
                 c["stats_trial"].append(int(self.ee_done[s]))

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments import grid_tcs, grid_tcs_small_step, mountain_car
+from experiments import grid_tcs, grid_tcs_small_step, khepera, mountain_car
 from jaxlcs.runner import Run
 
 TINY = ["--trials", "4", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
@@ -77,3 +77,26 @@ def test_mountain_car_tiny_has_no_probes(tmp_path):
     assert entry["metrics"]["stability"]["n"] == 0  # no probe start, no time to stability
     curves = np.load(out / "snn_curves.npz")
     assert curves["exploit_formations"].shape == (2, 2)
+
+
+def test_khepera_config_follows_the_paper():
+    cfg = khepera.make_config(3000, 16)
+    assert cfg.tcs and cfg.net == "snn" and cfg.N == 3000
+    assert cfg.initial_hidden == 6 and cfg.birth_link_p == 0.5
+    assert cfg.rate_init_max == (0.02, 0.02, 1.0, 0.02)
+    shares = khepera.switch_shares(
+        {"action_switches": [68, 0], "drop_none_match": [20, 0], "drop_roulette": [12, 0]}
+    )
+    assert shares["recomputed_share"][0] == pytest.approx(0.68)
+    assert np.isnan(shares["recomputed_share"][1])
+
+
+@pytest.mark.slow
+def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
+    out = tmp_path / "kh"
+    khepera.main(["--trials", "2", "--N", "40", "--max-steps", "60", "--no-progress",
+                  "--out", str(out)])  # fmt: skip
+    entry = _summary(out)["configs"]["snn"]
+    assert set(entry["switches"]) == {"recomputed", "dont_match", "recomputed_share"}
+    assert (out / "trajectory.png").stat().st_size > 0
+    assert 1 <= entry["trajectory_steps"] <= 61

@@ -8,6 +8,7 @@ from envs import GridParams
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import legal_links, live_links
 from jaxlcs.runner import Run
+from tests.jaxlcs.baselines_env import random_policy_steps
 
 SMALL = {"N": 60, "max_hidden": 4, "cover_batch": 64}
 # A short trial cap keeps these runs to a few hundred steps; learning is tested on the real cap.
@@ -126,28 +127,7 @@ def test_bad_arguments_raise_value_error():
 
 def _random_policy_mean_steps(n_starts: int = 2000) -> float:
     """Mean moves of a uniformly random policy on the real grid (cap 200), from the env alone."""
-    import jax.numpy as jnp
-
-    import envs
-
-    env, params = envs.make("gridworld")
-
-    def rollout(key):
-        k0, key = jax.random.split(key)
-        _, s = env.reset(k0, params)
-
-        def body(carry, _):
-            s, key, done, n = carry
-            key, ka, ks = jax.random.split(key, 3)
-            _, s2, _, d, _ = env.step(ks, s, jax.random.randint(ka, (), 0, 4), params)
-            s = jax.tree.map(lambda a, b: jnp.where(done, a, b), s, s2)
-            return (s, key, done | d, n + (~done)), None
-
-        (_, _, _, n), _ = jax.lax.scan(body, (s, key, jnp.bool_(False), 0), None, length=200)
-        return n
-
-    keys = jax.random.split(jax.random.PRNGKey(123), n_starts)
-    return float(jax.jit(jax.vmap(rollout))(keys).mean())
+    return float(random_policy_steps("gridworld", 200, n_starts).mean())
 
 
 @pytest.mark.parametrize("net", ["snn", "mlp"])

@@ -14,6 +14,8 @@ from envs.gridworld import GridParams
 from jaxlcs import networks, tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import N_OUTPUTS, empty, random_networks
+from jaxlcs.runner import Run
+from tests.jaxlcs.baselines_env import random_policy_steps
 
 KEY = jax.random.PRNGKey(0)
 
@@ -346,3 +348,19 @@ def test_non_tcs_config_leaves_tcs_fields_idle():
     assert s.mem is None
     s, out = jax.jit(k.step)(s)
     assert int(out.reason) == -1 and not bool(s.chain)
+
+
+def test_mountain_car_tcs_reaches_the_goal_far_more_often_than_random():
+    # Measured (env alone, 2000 starts, cap 1000): a random policy takes 798 steps on average
+    # and 78% of its trials hit the cap; always pushing right, 334 and 30%. SNN-TCS with N = 150
+    # over 60 explore + exploit trials measured 269, 276 and 290 steps over its last 10 exploit
+    # trials (seeds 0, 1, 2), 10-20% capped. Within so few trials the curve is not yet falling
+    # (first 10: 241-330), so the bar is reaching the goal: half the random policy's mean.
+    random_steps = random_policy_steps("mountain-car", 1000)
+    assert random_steps.mean() > 700
+    cfg = XCSFConfig(net="snn", N=150, max_hidden=6, tcs=True, timeout=200)
+    res = Run("mountain-car", cfg, seeds=[0], n_trials=60, probes=False).run(progress=False)
+    steps = np.asarray(res["seeds"][0]["curves"]["exploit_steps"])
+    assert steps[-10:].mean() < 0.5 * random_steps.mean(), (steps[-10:], random_steps.mean())
+    formations = np.asarray(res["seeds"][0]["curves"]["exploit_formations"])
+    assert np.all(formations >= np.ceil(steps / cfg.timeout))  # a set holds <= timeout steps

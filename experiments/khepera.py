@@ -1,0 +1,139 @@
+"""Spiking TCS N-XCSF driving the Khepera II robot to the light (paper Sect. 9).
+
+    python -m experiments.khepera --quick     # a few short trials: minutes on 2 CPU cores
+    python -m experiments.khepera --paper     # N = 3000, 500 trials (hours per seed on 2 cores)
+
+The paper's settings (SPEC 5.5): N = 3000, 500 trials, each classifier born with 6 hidden neurons
+whose links are enabled with p = 0.5, mu psi tau ~ U(0, 0.02] and omega ~ U(0, 1]; TCS with
+phi 0.45, rho 0.005. The paper gives no Khepera timeout; 200 control periods (as the other
+continuous tasks) is our reading [A], `--timeout` changes it. A bump ends the action set
+(SPEC 5.5). Steps-to-goal counts [M] formations (paper: about 75 at the start, near optimal by
+300 trials).
+
+Besides `experiments.driver`'s results, the summary records how the action changed within trials:
+`recomputed` (a continuing [A] re-selected another action, SPEC 4.8) against `dont_match` (the
+set dropped because members stopped matching: [C] empty, or the roulette picked [D]); the paper
+reports 68% recomputed. `<out>/trajectory.png` draws one greedy trial of seed 0's final population.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs.khepera import KheperaParams, plot_arena
+from experiments import driver
+from experiments.common import experiment_parser, write_json
+from jaxlcs import xcsf
+from jaxlcs.config import XCSFConfig
+from jaxlcs.runner import Run
+
+ENV = "khepera"
+PROFILES = {
+    "quick": {"N": 300, "trials": 6, "seeds": 1, "max_hidden": 8, "max_steps": 1500},
+    "paper": {"N": 3000, "trials": 500, "seeds": 10, "max_hidden": 16, "max_steps": 10000},
+}
+for _p in PROFILES.values():
+    _p["probes"] = False  # no probe start in the arena
+PAPER = {"recomputed_share": {"snn": 0.68}}
+
+
+def make_config(n: int, max_hidden: int, timeout: int = 200) -> XCSFConfig:
+    return XCSFConfig(
+        net="snn",
+        N=n,
+        max_hidden=max_hidden,
+        initial_hidden=6,
+        birth_link_p=0.5,
+        rate_init_max=(0.02, 0.02, 1.0, 0.02),
+        tcs=True,
+        phi=0.45,
+        rho=0.005,
+        timeout=timeout,
+    )
+
+
+def switch_shares(counters: dict) -> dict:
+    """Per seed: action changes by re-selection in a continuing set vs by don't-match drops."""
+    recomputed = np.asarray(counters["action_switches"], float)
+    dont_match = np.asarray(counters["drop_none_match"], float) + np.asarray(
+        counters["drop_roulette"], float
+    )
+    total = recomputed + dont_match
+    share = np.where(total > 0, recomputed / np.where(total > 0, total, 1), np.nan)
+    return {
+        "recomputed": recomputed.tolist(),
+        "dont_match": dont_match.tolist(),
+        "recomputed_share": share.tolist(),
+    }
+
+
+def greedy_trajectory(run: Run, seed_index: int = 0, key: int = 0) -> np.ndarray:
+    """(x, y) of the robot over one exploit trial of a seed's current population, [T, 2].
+
+    A copy of the seed's state runs the TCS step (exploit: greedy actions; its updates are
+    discarded with the copy) from a fresh start until the trial ends.
+    """
+    k = run.kernels
+    s = jax.tree.map(lambda a: a[seed_index], run.state)
+    mode = jnp.asarray(xcsf.EXPLOIT, jnp.int32)
+    obs, env_state, opt = k._reset(jax.random.PRNGKey(key), mode)
+    c = s.pop.capacity
+    s = s.replace(
+        env_state=env_state,
+        obs=obs,
+        mode=mode,
+        trial_steps=jnp.asarray(0, jnp.int32),
+        trial_opt=opt,
+        aset=jnp.zeros((c,), bool),
+        chain=jnp.asarray(False),
+        t_i=jnp.asarray(0, jnp.int32),
+        formations=jnp.asarray(0, jnp.int32),
+        end_set=jnp.asarray(False),
+        mem=k.fresh_mem(c),
+    )
+    step = jax.jit(k.step)
+    xy = [np.asarray(s.env_state.data.qpos[:2])]
+    for _ in range(run.env_params.max_steps):
+        s, out = step(s)
+        if bool(out.done):
+            break
+        xy.append(np.asarray(s.env_state.data.qpos[:2]))
+    return np.stack(xy)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = experiment_parser(__doc__, "the quick profile", "N=3000, 500 trials", population=True)
+    ap.add_argument("--timeout", type=int, default=200, help="TCS timeout, control periods")
+    ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
+    args = ap.parse_args(argv)
+    name, profile = driver.profile_of(args, PROFILES)
+    params = KheperaParams(max_steps=args.max_steps or profile["max_steps"])
+    n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
+    specs = [driver.Spec("snn", ENV, make_config(n, h, args.timeout), params)]
+    summary = driver.run_profile("khepera", args, PROFILES, specs, ["snn"], PAPER)
+    out = args.out or Path("results") / f"khepera-{name}"
+    entry = summary["configs"]["snn"]
+    entry["switches"] = switch_shares(entry["counters"])
+    shares = [v for v in entry["switches"]["recomputed_share"] if np.isfinite(v)]
+    print(
+        "action changes by re-selection: "
+        + (f"{np.mean(shares):.0%} of switches (paper: 68%)" if shares else "none recorded")
+    )
+    final_ckpt = out / "snn.final.ckpt"
+    if final_ckpt.exists():
+        run = Run.load(final_ckpt)
+        xy = greedy_trajectory(run)
+        plot_arena([xy], path=out / "trajectory.png", params=params)
+        entry["trajectory_steps"] = len(xy)
+        print(f"greedy trajectory: {len(xy)} control periods, picture in {out / 'trajectory.png'}")
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
