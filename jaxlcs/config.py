@@ -13,6 +13,7 @@ NET_KINDS = ("snn", "mlp")
 MUTATION_DISTRIBUTIONS = ("uniform", "normal")
 TCS_TIME_BASES = ("formations", "steps")
 MERGE_ON = ("network", "genome")
+CONNECTION_SELECTION = ("per_link", "per_network")
 
 
 def _check_range(name: str, value, lo, hi, lo_open=False, hi_open=False) -> None:
@@ -80,6 +81,9 @@ class XCSFConfig:
     # existing one (3.3-3.5 left it unchanged); "genome" also requires equal rates, which 3.2's
     # continuous self-adaptation almost never leaves equal, so merging all but stops.
     merge_on: str = "network"
+    # Connection selection (SPEC 3.5 [A]): "per_link" flips each live legal link with probability
+    # tau; "per_network" flips one uniformly chosen live legal link with probability tau.
+    connection_selection: str = "per_link"
     # Covering (SPEC 1.3)
     cover_batch: int = 256
     cover_max_tries: int = 1_000_000
@@ -131,6 +135,11 @@ class XCSFConfig:
             )
         if self.merge_on not in MERGE_ON:
             raise ValueError(f"merge_on must be one of {MERGE_ON}, got {self.merge_on!r}")
+        if self.connection_selection not in CONNECTION_SELECTION:
+            raise ValueError(
+                f"connection_selection must be one of {CONNECTION_SELECTION}, "
+                f"got {self.connection_selection!r}"
+            )
         _check_int("cover_batch", self.cover_batch, 1, 1 << 16)
         _check_int("cover_max_tries", self.cover_max_tries, 1)
         _check_range("phi", self.phi, 0.0, math.inf)

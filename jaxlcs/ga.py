@@ -20,8 +20,9 @@ Choices tagged [A] (SPEC §8.5):
   self-loop) are each enabled with p = `config.new_link_p`, weight U[0, 1] (SNN) or U[-1, 1] (MLP);
   an MLP neuron gets a U[-1, 1] bias. Growth past `max_hidden` and removal of the last neuron are
   refused and reported; the refused event still counts as the constructivism event drawn.
-- 3.5: each live legal link flips independently with probability tau (per link). A re-enabled
-  link gets weight U[0, 1] (SNN) or U[-1, 1] (MLP).
+- 3.5: each live legal link flips independently with probability tau (per link; with
+  `connection_selection="per_network"`, one random live link flips with probability tau). A
+  re-enabled link gets weight U[0, 1] (SNN) or U[-1, 1] (MLP).
 - The rate floor is `config.rate_min` rounded up to float32, so stored rates are >= rate_min.
 """
 
@@ -357,8 +358,17 @@ def mutate(
                 sign[neuron] = 1.0
                 bias[neuron] = 0.0
 
-    # 3.5: connection selection, each live legal link flips with probability tau (per link [A]).
-    flip = live_links(legal, alive, n_inputs) & (rng.random(shape) < tau)
+    # 3.5: connection selection [A]: each live legal link flips with probability tau
+    # ("per_link"), or one uniformly chosen live legal link flips with probability tau
+    # ("per_network").
+    live = live_links(legal, alive, n_inputs)
+    if config.connection_selection == "per_link":
+        flip = live & (rng.random(shape) < tau)
+    else:
+        flip = np.zeros(shape, bool)
+        candidates = np.flatnonzero(live)
+        if candidates.size and rng.random() < tau:
+            flip.flat[candidates[rng.integers(candidates.size)]] = True
     switched_on = flip & ~enabled
     enabled ^= flip
     weights = np.where(switched_on, rng.uniform(w_lo, 1.0, shape), weights)

@@ -49,6 +49,7 @@ def test_defaults_are_the_papers():
         ("rate_min", 0.0),
         ("mutation_distribution", "cauchy"),
         ("merge_on", "condition"),
+        ("connection_selection", "per_neuron"),
         ("cover_batch", 0),
         ("timeout", 0),
         ("tcs_time_base", "seconds"),

@@ -279,6 +279,28 @@ def test_removal_of_the_last_neuron_is_refused_and_others_are_cleared(kind):
     assert np.array_equal(child.enabled[keep], full.enabled[keep])
 
 
+@pytest.mark.parametrize("kind", ["snn", "mlp"])
+def test_per_network_connection_selection_flips_one_live_link_with_probability_tau(kind):
+    config = XCSFConfig(net=kind, max_hidden=5, connection_selection="per_network")
+    parent = _simple(kind=kind, max_hidden=5, n_alive=3, rates=(0.2, 0.3, 0.6, 0.25), seed=2)
+    rng = np.random.default_rng(4)
+    flips = expected = var = 0.0
+    for _ in range(2000):
+        child, rep = mutate(rng, parent, config, 2)
+        assert rep.n_links_flipped in (0, 1)
+        _assert_valid(child, kind, 2, config)
+        if rep.construct != "none":  # an added or removed neuron changes links on its own
+            continue
+        changed = child.enabled != parent.enabled
+        assert changed.sum() == rep.n_links_flipped
+        assert not np.any(changed & ~_live_mask(kind, 2, parent.node_alive))
+        tau = float(child.rates[3])  # the offspring's self-adapted tau (3.2 runs first)
+        flips += rep.n_links_flipped
+        expected += tau
+        var += tau * (1 - tau)
+    assert _within(flips, expected, var), (flips, expected)
+
+
 def _within(count: float, mean: float, var: float) -> bool:
     return abs(count - mean) <= SD * math.sqrt(var) + 1e-9
 
