@@ -1,13 +1,15 @@
 """Benchmark of the network kernels (jaxlcs.snn, jaxlcs.mlp): one evaluation of a population.
 
     python -m experiments.bench_kernels            # all variants, 30 timed rounds
-    python -m experiments.bench_kernels --quick    # fewer variants and rounds
+    python -m experiments.bench_kernels --quick    # the default kernels, old and new, 10 rounds
 
 Populations as in the paper's grid runs: I = 2 inputs, H = 16 padded hidden neurons of which 1-5
 are alive (random subset), O = 3 outputs, every live legal link enabled. Sizes: C = 20000 and
 C = 2000 for one seed, and S = 16 seeds x C = 2000 through `jax.vmap`. Each figure is the median
 (and min) over rounds of one call's wall time after warm-up, with `block_until_ready`; the variants
-are timed in interleaved rounds so that load from other processes hits them alike. Alongside:
+are timed in interleaved rounds so that load from other processes hits them alike. The previous
+population kernel (`_previous_evaluate`, classifier-last blocks of 32) runs beside the current one
+at every size, and the ratios of their medians close the table. Alongside:
 the machine, the load average, the floor set by reading the network tensors once (measured
 streaming-read bandwidth) and the padded dense FLOPs. Results go to results/bench_kernels/.
 """
@@ -32,10 +34,13 @@ from experiments.common import machine_info
 from jaxlcs import mlp, snn
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import N_OUTPUTS, Networks, random_networks
+from jaxlcs.snn import SNNParams, SNNState
 
 N_IN = 2
 MAX_HIDDEN = 16
 OUT_DIR = Path("results/bench_kernels")
+PREVIOUS = "previous snn.evaluate (classifier-last blocks of 32)"
+CURRENT = f"snn.evaluate (tiles of {snn.LANES}, chunk={snn.DEFAULT_CHUNK})"
 
 
 def population(key: jax.Array, n: int, kind: str) -> Networks:
@@ -59,6 +64,74 @@ def population(key: jax.Array, n: int, kind: str) -> Networks:
         node_alive=alive,
         node_sign=jnp.where(alive, net.node_sign, 1.0),
     )
+
+
+def _previous_evaluate(
+    net: Networks, x: jax.Array, state: SNNState, params: SNNParams, chunk: int = 32
+) -> tuple[jax.Array, jax.Array, SNNState]:
+    """The population kernel `snn.evaluate` replaced (kept as the baseline; same results bit for
+    bit): blocks of `chunk` classifiers moved to ``[target, source, B]``, the small per-neuron
+    arrays moved classifier-last once for the whole population, and no folding of a seed vmap."""
+    n_classifiers, n_targets, n_sources = net.weights.shape
+    n_hidden = net.node_alive.shape[-1]
+    n_in = n_sources - n_hidden
+    block = min(chunk, n_classifiers)
+    gain_t = jnp.where(net.node_alive, net.node_sign, 0.0).T
+    m_hid = state.membrane[:, n_in : n_in + n_hidden]
+    m_hid = jnp.where(state.hidden_spikes & net.node_alive, snn._SPIKED, m_hid)
+    packed_t = state.membrane.at[:, n_in : n_in + n_hidden].set(m_hid).T
+
+    def matvec(w, s):  # w [T, K, B], s [K, B] -> [T, B], summed in source order
+        return sum((w[:, k] * s[k] for k in range(1, s.shape[0])), w[:, 0] * s[0])
+
+    def block_rollout(w_t, gain, packed):
+        alive = gain != 0.0
+
+        def output(p_out, p_hid):
+            spikes = jnp.where(p_hid == snn._SPIKED, gain, 0.0)
+            return snn._lif_packed(p_out, matvec(w_t[n_hidden:, n_in:], spikes), params)
+
+        def body(carry, k):
+            p_in, p_hid, p_out, counts = carry
+            new_out = output(p_out, p_hid)
+            p_out = jnp.where(k > 0, new_out, p_out)
+            p_in = snn._lif_packed(p_in, x[:, None], params)
+            current = matvec(w_t[:n_hidden, :n_in], (p_in == snn._SPIKED).astype(jnp.float32))
+            current = current + matvec(
+                w_t[:n_hidden, n_in:], jnp.where(p_hid == snn._SPIKED, gain, 0.0)
+            )
+            p_hid = snn._lif_packed(p_hid, current, params, alive)
+            return (p_in, p_hid, p_out, counts + ((new_out == snn._SPIKED) & (k > 0))), None
+
+        parts = jnp.split(packed, [n_in, n_in + n_hidden])
+        init = (*parts, jnp.zeros(parts[2].shape, jnp.int32))
+        (p_in, p_hid, p_out, counts), _ = jax.lax.scan(body, init, jnp.arange(params.window))
+        p_out = output(p_out, p_hid)
+        return counts + (p_out == snn._SPIKED), jnp.concatenate([p_in, p_hid, p_out])
+
+    def body(i, outs):
+        start = jnp.minimum(i * block, n_classifiers - block)
+        weights, enabled = (
+            jax.lax.dynamic_slice_in_dim(a, start, block, 0) for a in (net.weights, net.enabled)
+        )
+        w_t = jnp.where(enabled, weights, 0.0).reshape(block, n_targets * n_sources).T
+        gain, packed = (
+            jax.lax.dynamic_slice_in_dim(a, start, block, 1) for a in (gain_t, packed_t)
+        )
+        res = block_rollout(w_t.reshape(n_targets, n_sources, block), gain, packed)
+        return tuple(
+            jax.lax.dynamic_update_slice_in_dim(o, r, start, 1)
+            for o, r in zip(outs, res, strict=True)
+        )
+
+    init = (jnp.zeros((N_OUTPUTS, n_classifiers), jnp.int32), packed_t)
+    counts_t, packed_t = jax.lax.fori_loop(0, -(-n_classifiers // block), body, init)
+    counts, packed = counts_t.T, packed_t.T
+    new = SNNState(
+        membrane=jnp.where(packed == snn._SPIKED, params.c, packed),
+        hidden_spikes=packed[:, n_in : n_in + n_hidden] == snn._SPIKED,
+    )
+    return counts >= params.high_spikes, counts, new
 
 
 def machine() -> dict:
@@ -112,7 +185,9 @@ def build_cases(quick: bool) -> tuple[list[dict], dict]:
         state = snn.initial_state(c, N_IN, MAX_HIDDEN, params.c_ini)
         inputs[c] = (net_s, x, state)
         snn_args = (net_s, x, state, params)
-        chunks = (32,) if quick else (16, 32, 64, 256)
+        add(PREVIOUS, "snn", c, 1, _previous_evaluate, snn_args)
+        add(CURRENT, "snn", c, 1, snn.evaluate, snn_args)
+        chunks = () if quick else (32, 64, 256)
         for chunk in chunks:
             add(
                 f"snn.evaluate chunk={chunk}",
@@ -124,11 +199,11 @@ def build_cases(quick: bool) -> tuple[list[dict], dict]:
             )
         if not quick:
             add(
-                "snn.evaluate chunk=32, sub-steps unrolled",
+                "snn.evaluate, sub-steps unrolled",
                 "snn",
                 c,
                 1,
-                partial(snn.evaluate, chunk=32, unroll=True),
+                partial(snn.evaluate, unroll=True),
                 snn_args,
             )
             add(
@@ -152,14 +227,16 @@ def build_cases(quick: bool) -> tuple[list[dict], dict]:
         if c == 2000:
             n_seeds = 16
             xs = jnp.broadcast_to(x, (n_seeds, N_IN))
-            add(
-                "vmap over seeds of snn.evaluate chunk=32",
-                "snn",
-                c,
-                n_seeds,
-                jax.vmap(partial(snn.evaluate, chunk=32), in_axes=(0, 0, 0, None)),
-                (stack(net_s, n_seeds), xs, stack(state, n_seeds), params),
-            )
+            seed_args = (stack(net_s, n_seeds), xs, stack(state, n_seeds), params)
+            for name, fn in ((PREVIOUS, _previous_evaluate), (CURRENT, snn.evaluate)):
+                add(
+                    f"vmap over seeds of {name}",
+                    "snn",
+                    c,
+                    n_seeds,
+                    jax.vmap(fn, in_axes=(0, 0, 0, None)),
+                    seed_args,
+                )
             add(
                 "vmap over seeds of mlp.evaluate",
                 "mlp",
@@ -206,14 +283,17 @@ def main(argv: list[str] | None = None) -> dict:
     load_before = os.getloadavg()
     cases, inputs = build_cases(args.quick)
     warm(cases)
-    # Every SNN variant of one size computes the same spike counts: check before timing.
+    # Every SNN variant of one size computes the same spike counts, and the population kernels
+    # (current and previous) the same new state, bit for bit: check before timing.
     for c, (net, x, state) in inputs.items():
-        want = snn.evaluate(net, x, state, snn.SNNParams.from_config(XCSFConfig()))[1]
+        want = snn.evaluate(net, x, state, snn.SNNParams.from_config(XCSFConfig()))
         for case in cases:
             if case["kind"] == "snn" and case["C"] == c and case["S"] == 1:
                 got = case.pop("out")
-                got = got[1] if len(got) == 3 else got[0]
-                assert np.array_equal(np.asarray(got), np.asarray(want)), case["name"]
+                full = len(got) == 3  # a population kernel's (high, counts, state)
+                pairs = zip(*(jax.tree.leaves(o if full else ()) for o in (got, want)), strict=True)
+                assert np.array_equal(np.asarray(got[-2]), np.asarray(want[1])), case["name"]
+                assert all(np.array_equal(a, b) for a, b in pairs), case["name"]
     timed_rounds(cases, rounds)
     floor = floors(inputs[20000][0], rounds)
     load_after = os.getloadavg()
@@ -238,6 +318,17 @@ def main(argv: list[str] | None = None) -> dict:
             f"{row['name']:72s} {row['S']:3d} {row['C']:6d} {row['median_ms']:10.2f} "
             f"{row['min_ms']:8.2f} {row['cpu_ms_median']:7.2f} {row['first_call_s']:6.2f}"
         )
+    ratios = {}
+    for row in rows:
+        for prefix in ("", "vmap over seeds of "):
+            if row["name"] == prefix + CURRENT:
+                old = next(r for r in rows if r["name"] == prefix + PREVIOUS and r["C"] == row["C"])
+                key = f"S={row['S']} C={row['C']}"
+                ratios[key] = row["median_ms"] / old["median_ms"]
+                print(
+                    f"{key}: previous {old['median_ms']:.2f} ms, current {row['median_ms']:.2f} "
+                    f"ms (median), current/previous {ratios[key]:.2f}"
+                )
     print(
         f"floor at C=20000: reading {floor['network_bytes'] / 1e6:.1f} MB of weights+mask once "
         f"takes {floor['read_once_ms_min']:.2f} ms at best ({floor['read_bandwidth_GBps_best']:.1f}"
@@ -257,6 +348,7 @@ def main(argv: list[str] | None = None) -> dict:
         "rounds": rounds,
         "population": {"inputs": N_IN, "max_hidden": MAX_HIDDEN, "alive_hidden": "1-5"},
         "results": rows,
+        "current_over_previous": ratios,
         "floor_C20000": floor,
     }
     OUT_DIR.mkdir(parents=True, exist_ok=True)

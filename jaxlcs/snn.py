@@ -18,16 +18,19 @@ Two implementations of the same dynamics:
 
 - `step` / `rollout`: one classifier, in the cell style of spyx (``(x, state) -> (spikes, state)``,
   time in `lax.scan`). Clear, and what `vmap` gives for a handful of classifiers.
-- `evaluate`: the population kernel, equal to ``vmap(rollout)`` but several times faster on CPU.
-  XLA turns a vmapped per-classifier matvec into one small matrix product per classifier, and
-  duplicates a sub-step's hidden currents into each of their consumers. The kernel therefore walks
-  the population in blocks of `chunk` classifiers, moves each block to a classifier-last layout
-  (``[target, source, B]``: every multiply-add is a vector op over B classifiers) that stays in
-  cache for all sub-steps, and applies the hidden signs to the spikes rather than to the weights.
-  Inside a block each layer's membranes and spikes travel as one "packed" array, the membrane
-  where the neuron did not spike and -1 where it did (membranes are never negative, eq. 2), and
-  every packed array is a loop carry, so each layer's currents are computed once per sub-step.
-  `experiments/bench_kernels.py` measures the alternatives.
+- `evaluate`: the population kernel, equal to ``vmap(rollout)`` but several times
+  faster on CPU. XLA turns a vmapped per-classifier matvec into one small matrix product per
+  classifier, and duplicates a sub-step's hidden currents into each of their consumers. The kernel
+  therefore walks the population in blocks of `chunk` classifiers and moves each block to a tiled
+  layout (``[tile, target, source, L]`` with L = `LANES` classifiers per tile: every multiply-add
+  is a vector op over L classifiers, summed in source order) that stays in cache for all
+  sub-steps, and applies the hidden signs to the spikes rather than to the weights. Inside a
+  block each layer's membranes and spikes travel as one "packed" array, the membrane where the
+  neuron did not spike and -1 where it did (membranes are never negative, eq. 2), and every
+  packed array is a loop carry, so each layer's currents are computed once per sub-step. Under
+  `vmap` over seeds (same constants) the seed axis is folded into the population, so S seeds of
+  C classifiers run as one population of S*C. `experiments/bench_kernels.py` measures the
+  alternatives against the previous kernel (classifier-last blocks of 32).
 """
 
 from __future__ import annotations
@@ -42,10 +45,12 @@ from flax import struct
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import N_OUTPUTS, Networks
 
-# Classifiers per block of `evaluate`: a block of weights (32 x 19 x 18 float32 = 44 KiB at
-# H = 16) fits the 48 KiB L1 of the machine it was tuned on; 16-128 measured alike, 256+ slower
-# (experiments/bench_kernels.py).
-DEFAULT_CHUNK = 32
+# Classifiers per block of `evaluate`: 128 classifiers (8 tiles of 16) keep a block's weights
+# (128 x 19 x 18 float32 = 175 KiB at H = 16) and their tiled copy in L2 for all sub-steps; 64-160
+# measured alike, 192+ slower, and 32 (the previous kernel's L1-sized block) pays the per-block
+# loop overhead 4 times as often (experiments/bench_kernels.py).
+DEFAULT_CHUNK = 128
+LANES = 16  # classifiers per tile: 16 float32 lanes (two AVX2 or one AVX-512 vector)
 _SPIKED = -1.0  # packed value of a neuron that spiked this sub-step
 
 
@@ -175,7 +180,7 @@ def rollout(
 def _lif_packed(
     packed: jax.Array, current: jax.Array, params: SNNParams, alive: jax.Array | None = None
 ) -> jax.Array:
-    """`lif` on packed membranes ([n, B]): unpack, update, pack. Dead neurons keep their value."""
+    """`lif` on packed membranes: unpack, update, pack. Dead neurons keep their value."""
     m = jnp.where(packed == _SPIKED, params.c, packed)
     spiked, m_new = lif(m, current, params)
     out = jnp.where(spiked, _SPIKED, m_new)
@@ -183,42 +188,55 @@ def _lif_packed(
 
 
 def _matvec(w: jax.Array, s: jax.Array) -> jax.Array:
-    """Per-classifier matvec in classifier-last layout: w [T, K, B], s [K, B] -> [T, B]."""
-    return functools.reduce(operator.add, [w[:, k] * s[k] for k in range(s.shape[0])])
+    """Per-classifier matvec in tiled layout: w [n, T, K, L], s [n, K, L] -> [n, T, L].
+
+    The products are summed in source order, one vector op over L classifiers each."""
+    return functools.reduce(operator.add, [w[:, :, k] * s[:, None, k] for k in range(s.shape[1])])
+
+
+def _tile(a: jax.Array, lanes: int) -> jax.Array:
+    """[B, n] classifier-first -> [B / lanes, n, lanes] tiles (classifier-last within a tile)."""
+    return jnp.swapaxes(a.reshape(a.shape[0] // lanes, lanes, -1), 1, 2)
+
+
+def _untile(a: jax.Array) -> jax.Array:
+    """Inverse of `_tile`."""
+    return jnp.swapaxes(a, 1, 2).reshape(a.shape[0] * a.shape[2], -1)
 
 
 def _block_rollout(
     w_t: jax.Array,
     gain: jax.Array,
     packed: jax.Array,
-    *,
     x: jax.Array,
+    *,
     params: SNNParams,
     unroll: int | bool,
 ) -> tuple[jax.Array, jax.Array]:
-    """One evaluation of a block of B classifiers in classifier-last layout.
+    """One evaluation of a block of classifiers in tiled layout (n tiles of L classifiers).
 
-    w_t: [H+O, I+H, B] weights of the enabled links (unsigned); gain: [H, B] sign of each live
-    hidden neuron, 0 for a dead one; packed: [I+H+O, B] packed membranes, the hidden ones carrying
-    the spikes of the sub-step before; x: [I]. Returns (counts [O, B] int32, packed [I+H+O, B]).
+    w_t: [n, H+O, I+H, L] weights of the enabled links (unsigned); gain: [n, H, L] sign of each
+    live hidden neuron, 0 for a dead one; packed: [n, I+H+O, L] packed membranes, the hidden ones
+    carrying the spikes of the sub-step before; x: [n, I, L] inputs (or [1, I, 1] shared).
+    Returns (counts [n, O, L] int32, packed [n, I+H+O, L]).
     """
-    n_hidden = gain.shape[0]
-    n_in = x.shape[0]
+    n_hidden = gain.shape[1]
+    n_in = x.shape[1]
     alive = gain != 0.0
-    x_col = x[:, None]
 
     # The weight slices are taken where they are used, inside the loop, so that XLA reads them
     # from the block's one materialised w_t instead of recomputing the layout change per slice.
+    def output(p_out, p_hid):
+        current = _matvec(w_t[:, n_hidden:, n_in:], jnp.where(p_hid == _SPIKED, gain, 0.0))
+        return _lif_packed(p_out, current, params)
+
     def hidden(p_in, p_hid):
-        p_in = _lif_packed(p_in, x_col, params)
-        current = _matvec(w_t[:n_hidden, :n_in], (p_in == _SPIKED).astype(jnp.float32)) + _matvec(
-            w_t[:n_hidden, n_in:], jnp.where(p_hid == _SPIKED, gain, 0.0)
+        p_in = _lif_packed(p_in, x, params)
+        spikes_in = (p_in == _SPIKED).astype(jnp.float32)
+        current = _matvec(w_t[:, :n_hidden, :n_in], spikes_in) + _matvec(
+            w_t[:, :n_hidden, n_in:], jnp.where(p_hid == _SPIKED, gain, 0.0)
         )
         return p_in, _lif_packed(p_hid, current, params, alive)
-
-    def output(p_out, p_hid):
-        current = _matvec(w_t[n_hidden:, n_in:], jnp.where(p_hid == _SPIKED, gain, 0.0))
-        return _lif_packed(p_out, current, params)
 
     # Iteration k finishes sub-step k-1 (outputs; nothing to finish at k = 0) and runs the inputs
     # and hidden neurons of sub-step k. Every packed array is then a loop carry, which XLA
@@ -231,14 +249,108 @@ def _block_rollout(
         p_in, p_hid = hidden(p_in, p_hid)
         return (p_in, p_hid, p_out, counts + spiked), None
 
-    p_in, p_hid, p_out = jnp.split(packed, [n_in, n_in + n_hidden])
+    p_in, p_hid, p_out = jnp.split(packed, [n_in, n_in + n_hidden], axis=1)
     init = (p_in, p_hid, p_out, jnp.zeros(p_out.shape, jnp.int32))
     (p_in, p_hid, p_out, counts), _ = jax.lax.scan(
         body, init, jnp.arange(params.window), unroll=unroll
     )
     p_out = output(p_out, p_hid)
     counts = counts + (p_out == _SPIKED)
-    return counts, jnp.concatenate([p_in, p_hid, p_out])
+    return counts, jnp.concatenate([p_in, p_hid, p_out], axis=1)
+
+
+def _evaluate_population(
+    net: Networks, x: jax.Array, state: SNNState, params: SNNParams, chunk: int, unroll: int | bool
+) -> tuple[jax.Array, jax.Array, SNNState]:
+    """`evaluate` for one population; x: [I] shared, or [C, I] one input per classifier."""
+    n_classifiers, n_targets, n_sources = net.weights.shape
+    n_hidden = net.node_alive.shape[-1]
+    n_in = n_sources - n_hidden
+    block = min(chunk, n_classifiers)
+    lanes = LANES if block % LANES == 0 else block
+    n_blocks = -(-n_classifiers // block)
+    # A carried spike is a reset membrane (eq. 3), so (membrane, spike) packs without loss; a
+    # dead neuron never spikes, whatever the state says.
+    gain = jnp.where(net.node_alive, net.node_sign, 0.0)
+    m_hid = state.membrane[:, n_in : n_in + n_hidden]
+    m_hid = jnp.where(state.hidden_spikes & net.node_alive, _SPIKED, m_hid)
+    packed = state.membrane.at[:, n_in : n_in + n_hidden].set(m_hid)
+    per_classifier = x.ndim == 2
+    x_shared = None if per_classifier else x[None, :, None]
+
+    def body(i, outs):
+        # The last block is shifted back to end at C; its overlap is recomputed from the inputs
+        # and written again with the same values, so C need not be a multiple of the block.
+        start = jnp.minimum(i * block, n_classifiers - block)
+        weights, enabled, gain_b, packed_b = (
+            jax.lax.dynamic_slice_in_dim(a, start, block, 0)
+            for a in (net.weights, net.enabled, gain, packed)
+        )
+        # The weights of the enabled links, moved to tiles [n, target, source, L]. The hidden
+        # signs are applied to the spikes instead (same products: sign and spike are exact in
+        # float32), which keeps this layout change a plain select-and-transpose.
+        w_t = jnp.where(enabled, weights, 0.0).reshape(block // lanes, lanes, n_targets, n_sources)
+        x_b = (
+            _tile(jax.lax.dynamic_slice_in_dim(x, start, block, 0), lanes)
+            if per_classifier
+            else x_shared
+        )
+        res = _block_rollout(
+            jnp.transpose(w_t, (0, 2, 3, 1)),
+            _tile(gain_b, lanes),
+            _tile(packed_b, lanes),
+            x_b,
+            params=params,
+            unroll=unroll,
+        )
+        return tuple(
+            jax.lax.dynamic_update_slice_in_dim(o, _untile(r), start, 0)
+            for o, r in zip(outs, res, strict=True)
+        )
+
+    init = (jnp.zeros((n_classifiers, N_OUTPUTS), jnp.int32), packed)
+    counts, packed = jax.lax.fori_loop(0, n_blocks, body, init)
+    state = SNNState(
+        membrane=jnp.where(packed == _SPIKED, params.c, packed),
+        hidden_spikes=packed[:, n_in : n_in + n_hidden] == _SPIKED,
+    )
+    return counts >= params.high_spikes, counts, state
+
+
+@functools.cache
+def _kernel(chunk: int, unroll: int | bool):
+    """`_evaluate_population` whose vmap over seeds folds the seed axis into the population:
+    S populations of C under the same constants are one population of S*C (each classifier with
+    its seed's input), one loop over blocks instead of a batched loop over S-fold blocks."""
+    plain = functools.partial(_evaluate_population, chunk=chunk, unroll=unroll)
+
+    @jax.custom_batching.custom_vmap
+    def kernel(net, x, state, params):
+        return plain(net, x, state, params)
+
+    @kernel.def_vmap
+    def fold(axis_size, in_batched, net, x, state, params):
+        net_b, x_b, state_b, params_b = in_batched
+        out_batched = (True, True, SNNState(True, True))
+        if any(jax.tree.leaves(params_b)) or not all(jax.tree.leaves(net_b)):
+            # Per-seed constants or one shared population: ordinary batching.
+            in_axes = jax.tree.map(lambda b: 0 if b else None, tuple(in_batched))
+            return jax.vmap(plain, in_axes=in_axes)(net, x, state, params), out_batched
+        n = net.weights.shape[1]
+
+        def stacked(a, batched):
+            return a if batched else jnp.broadcast_to(a, (axis_size,) + a.shape)
+
+        def folded(a):
+            return a.reshape((axis_size * a.shape[1],) + a.shape[2:])
+
+        x = stacked(x, x_b)
+        x = jnp.broadcast_to(x[:, None], (axis_size, n) + x.shape[1:]) if x.ndim == 2 else x
+        state = jax.tree.map(stacked, state, state_b)
+        out = kernel(*(jax.tree.map(folded, a) for a in (net, x, state)), params)
+        return jax.tree.map(lambda a: a.reshape((axis_size, n) + a.shape[1:]), out), out_batched
+
+    return kernel
 
 
 def evaluate(
@@ -256,51 +368,4 @@ def evaluate(
     Returns (high [C, O] bool, spike counts [C, O] int32, new state): the result of
     ``jax.vmap(rollout, (0, None, 0, None))``. Add a vmap for a leading seed axis.
     """
-    n_classifiers, n_targets, n_sources = net.weights.shape
-    n_hidden = net.node_alive.shape[-1]
-    n_in = n_sources - n_hidden
-    block = min(chunk, n_classifiers)
-    n_blocks = -(-n_classifiers // block)
-    # The small per-neuron arrays are packed and moved classifier-last once for the population.
-    # A carried spike is a reset membrane (eq. 3), so (membrane, spike) packs without loss; a
-    # dead neuron never spikes, whatever the state says.
-    gain_t = jnp.where(net.node_alive, net.node_sign, 0.0).T
-    m_hid = state.membrane[:, n_in : n_in + n_hidden]
-    m_hid = jnp.where(state.hidden_spikes & net.node_alive, _SPIKED, m_hid)
-    packed_t = state.membrane.at[:, n_in : n_in + n_hidden].set(m_hid).T
-
-    def body(i, outs):
-        # The last block is shifted back to end at C; its overlap is recomputed from the inputs
-        # and written again with the same values, so C need not be a multiple of the block.
-        start = jnp.minimum(i * block, n_classifiers - block)
-        weights, enabled = (
-            jax.lax.dynamic_slice_in_dim(a, start, block, 0) for a in (net.weights, net.enabled)
-        )
-        # The weights of the enabled links, moved to [target, source, B]. The hidden signs are
-        # applied to the spikes instead (same products: sign and spike are exact in float32),
-        # which keeps this layout change a plain select-and-transpose.
-        w_t = jnp.where(enabled, weights, 0.0).reshape(block, n_targets * n_sources).T
-        gain, packed = (
-            jax.lax.dynamic_slice_in_dim(a, start, block, 1) for a in (gain_t, packed_t)
-        )
-        res = _block_rollout(
-            w_t.reshape(n_targets, n_sources, block),
-            gain,
-            packed,
-            x=x,
-            params=params,
-            unroll=unroll,
-        )
-        return tuple(
-            jax.lax.dynamic_update_slice_in_dim(o, r, start, 1)
-            for o, r in zip(outs, res, strict=True)
-        )
-
-    init = (jnp.zeros((N_OUTPUTS, n_classifiers), jnp.int32), packed_t)
-    counts_t, packed_t = jax.lax.fori_loop(0, n_blocks, body, init)
-    counts, packed = counts_t.T, packed_t.T
-    state = SNNState(
-        membrane=jnp.where(packed == _SPIKED, params.c, packed),
-        hidden_spikes=packed[:, n_in : n_in + n_hidden] == _SPIKED,
-    )
-    return counts >= params.high_spikes, counts, state
+    return _kernel(chunk, unroll)(net, x, state, params)
