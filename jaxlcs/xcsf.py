@@ -1,5 +1,6 @@
 """Device side of N-XCSF: match sets with covering, the prediction array, action choice, the
-reinforcement update, deletion and offspring insertion, and the per-step kernel.
+reinforcement update, deletion and offspring insertion, and the per-step kernel (the multistep XCS
+loop, or the TCS loop when `config.tcs`, with its set logic in `jaxlcs.tcs`).
 
 Every function here is pure and jittable and acts on ONE seed's population; the runner
 (`jaxlcs.runner`) vmaps them over the seed axis. Host-side work (the GA's mutation operators) lives
