@@ -234,5 +234,7 @@ def test_grid_nxcsf_notebook_on_a_tiny_real_run(tmp_path):
     tiny = ["--trials", "20", "--seeds", "2", "--N", "50", "--max-hidden", "4", "--no-progress"]
     grid_nxcsf.main([*tiny, "--out", str(out)])
     assert json.loads((out / "summary.json").read_text())["configs"].keys() == {"snn", "mlp"}
+    assert (out / "snn.final.ckpt").exists()  # the script keeps its final populations
     nb = execute("grid_nxcsf", RESULTS=str(out))
-    assert len(outputs(nb, "image/png")) == 2
+    # The four-panel figure of each net, then policy map, action set and spike raster of "snn".
+    assert len(outputs(nb, "image/png")) == 5
