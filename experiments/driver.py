@@ -198,13 +198,18 @@ def profile_of(args, profiles: dict) -> tuple[str, dict]:
     return name, profiles[name]
 
 
+def results_folder(experiment: str, args, profile_name: str) -> Path:
+    """--out, else results/<experiment>-<profile>."""
+    return args.out or Path("results") / f"{experiment}-{profile_name}"
+
+
 def run_profile(
     experiment: str, args, profiles: dict, specs: Sequence[Spec], names: Sequence[str], paper: dict
 ) -> dict:
     """`run_specs` with the seeds, trials and folder of the command line's profile, then the
     table. Profiles map "quick"/"paper" to at least {"seeds", "trials"}."""
     name, profile = profile_of(args, profiles)
-    out = args.out or Path("results") / f"{experiment}-{name}"
+    out = results_folder(experiment, args, name)
     summary = run_specs(
         experiment,
         name,

@@ -15,16 +15,13 @@ from __future__ import annotations
 
 import sys
 
-from experiments import driver
+from experiments import driver, grid_nxcsf
 from experiments.common import experiment_parser
 from jaxlcs.config import XCSFConfig
 
 ENV = "gridworld"
 DEFAULT_TIME_BASE = XCSFConfig.tcs_time_base
-PROFILES = {
-    "quick": {"N": 300, "trials": 600, "seeds": 2, "max_hidden": 6},
-    "paper": {"N": 20000, "trials": 20000, "seeds": 10, "max_hidden": 16},
-}
+PROFILES = grid_nxcsf.PROFILES  # [P] Sect. 8.1: "All other parameters were identical to Sect. 7"
 # Paper Table 2 (means of 10 runs) and its p-values for SNN vs MLP.
 PAPER = {
     "stability": {"mlp": 5687.5, "snn": 5637.67, "p": 0.57},

@@ -15,15 +15,12 @@ from __future__ import annotations
 
 import sys
 
-from experiments import driver
+from experiments import driver, grid_tcs
 from experiments.common import experiment_parser
 from experiments.grid_tcs import TCS
 from jaxlcs.config import XCSFConfig
 
-PROFILES = {
-    "quick": {"N": 300, "trials": 600, "seeds": 2, "max_hidden": 6},
-    "paper": {"N": 20000, "trials": 20000, "seeds": 10, "max_hidden": 16},
-}
+PROFILES = grid_tcs.PROFILES  # [P] Sect. 8.2: "all other LCS parameters are identical"
 PAPER = {
     "stability": {"step0.05": 5637.5, "step0.005": 1244.13, "p": 2.42e-6},
     "mutation": {"step0.05": 0.25, "step0.005": 0.35, "p": 0.01},

@@ -19,10 +19,8 @@ reports 68% recomputed. `<out>/trajectory.png` draws one greedy trial of seed 0'
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from envs.khepera import KheperaParams, plot_arena
@@ -33,12 +31,24 @@ from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
 
 ENV = "khepera"
-PROFILES = {
-    "quick": {"N": 300, "trials": 6, "seeds": 1, "max_hidden": 8, "max_steps": 1500},
-    "paper": {"N": 3000, "trials": 500, "seeds": 10, "max_hidden": 16, "max_steps": 10000},
+PROFILES = {  # no probe start in the arena
+    "quick": {
+        "N": 300,
+        "trials": 6,
+        "seeds": 1,
+        "max_hidden": 8,
+        "max_steps": 1500,
+        "probes": False,
+    },
+    "paper": {
+        "N": 3000,
+        "trials": 500,
+        "seeds": 10,
+        "max_hidden": 16,
+        "max_steps": 10000,
+        "probes": False,
+    },
 }
-for _p in PROFILES.values():
-    _p["probes"] = False  # no probe start in the arena
 PAPER = {"recomputed_share": {"snn": 0.68}}
 
 
@@ -80,22 +90,7 @@ def greedy_trajectory(run: Run, seed_index: int = 0, key: int = 0) -> np.ndarray
     """
     k = run.kernels
     s = jax.tree.map(lambda a: a[seed_index], run.state)
-    mode = jnp.asarray(xcsf.EXPLOIT, jnp.int32)
-    obs, env_state, opt = k._reset(jax.random.PRNGKey(key), mode)
-    c = s.pop.capacity
-    s = s.replace(
-        env_state=env_state,
-        obs=obs,
-        mode=mode,
-        trial_steps=jnp.asarray(0, jnp.int32),
-        trial_opt=opt,
-        aset=jnp.zeros((c,), bool),
-        chain=jnp.asarray(False),
-        t_i=jnp.asarray(0, jnp.int32),
-        formations=jnp.asarray(0, jnp.int32),
-        end_set=jnp.asarray(False),
-        mem=k.fresh_mem(c),
-    )
+    s = k.start_trial(s, jax.random.PRNGKey(key), xcsf.EXPLOIT)
     step = jax.jit(k.step)
     xy = [np.asarray(s.env_state.data.qpos[:2])]
     for _ in range(run.env_params.max_steps):
@@ -116,7 +111,7 @@ def main(argv: list[str] | None = None) -> dict:
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
     specs = [driver.Spec("snn", ENV, make_config(n, h, args.timeout), params)]
     summary = driver.run_profile("khepera", args, PROFILES, specs, ["snn"], PAPER)
-    out = args.out or Path("results") / f"khepera-{name}"
+    out = driver.results_folder("khepera", args, name)
     entry = summary["configs"]["snn"]
     entry["switches"] = switch_shares(entry["counters"])
     shares = [v for v in entry["switches"]["recomputed_share"] if np.isfinite(v)]

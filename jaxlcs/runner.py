@@ -41,6 +41,7 @@ STAT_NAMES = (
     "omega",
     "tau",
 )
+_TRIAL_KIND = {xcsf.EXPLORE: "explore", xcsf.EXPLOIT: "exploit", xcsf.PROBE: "probe"}
 CHECKPOINT_VERSION = 2  # 2: SeedState gained the TCS fields
 
 
@@ -264,7 +265,7 @@ class Run:
             mode = int(out.mode[s])
             steps = int(out.steps[s])
             self.trials_done[s] += 1
-            kind = {xcsf.EXPLORE: "explore", xcsf.EXPLOIT: "exploit", xcsf.PROBE: "probe"}[mode]
+            kind = _TRIAL_KIND[mode]
             if self.config.tcs:
                 c[f"{kind}_formations"].append(int(out.formations[s]))
             if mode == xcsf.PROBE:

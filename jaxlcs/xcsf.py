@@ -422,27 +422,51 @@ class Kernels:
     def init(self, key: jax.Array, pop: Population) -> SeedState:
         """A seed's state at the start of its first (explore) trial."""
         key, k_reset = jax.random.split(key)
-        mode = jnp.asarray(EXPLORE, jnp.int32)
-        obs, env_state, opt = self._reset(k_reset, mode)
         c = pop.capacity
         zero = jnp.asarray(0, jnp.int32)
-        return SeedState(
+        no_x = jnp.zeros((self.n_inputs,), jnp.float32)  # envs observe float32 [I]
+        s = SeedState(
             pop=pop,
-            env_state=env_state,
-            obs=obs,
+            env_state=None,  # set by start_trial, as every per-trial field below
+            obs=no_x,
             key=key,
-            mode=mode,
+            mode=zero,
             trial_steps=zero,
-            trial_opt=opt,
+            trial_opt=zero,
             prev_mask=jnp.zeros((c,), bool),
-            prev_x=jnp.zeros_like(obs),
+            prev_x=no_x,
             prev_r=jnp.asarray(0.0, jnp.float32),
             has_prev=jnp.asarray(False),
             t=jnp.asarray(0.0, jnp.float32),
             aset=jnp.zeros((c,), bool),
-            set_x=jnp.zeros_like(obs),
+            set_x=no_x,
             chain=jnp.asarray(False),
             action=zero,
+            t_i=zero,
+            formations=zero,
+            end_set=jnp.asarray(False),
+        )
+        return self.start_trial(s, k_reset, EXPLORE)
+
+    def start_trial(self, s: SeedState, key: jax.Array, mode: int | jax.Array) -> SeedState:
+        """`s` at the start of a fresh trial of `mode`: the env reset (probe start for PROBE),
+        no set carried, trial counters at 0, fresh membranes (SPEC 2.7, 4.1). The population, key
+        and GA clock are kept. The step kernel does the same per seed with selects at trial end."""
+        mode = jnp.asarray(mode, jnp.int32)
+        obs, env_state, opt = self._reset(key, mode)
+        c = s.pop.capacity
+        zero = jnp.asarray(0, jnp.int32)
+        no_set = jnp.zeros((c,), bool)
+        return s.replace(
+            env_state=env_state,
+            obs=obs,
+            mode=mode,
+            trial_steps=zero,
+            trial_opt=opt,
+            prev_mask=no_set,
+            has_prev=jnp.asarray(False),
+            aset=no_set,
+            chain=jnp.asarray(False),
             t_i=zero,
             formations=zero,
             end_set=jnp.asarray(False),
