@@ -83,6 +83,32 @@ def mean_std_text(values: Sequence[float]) -> str:
     return f"{v.mean():.4g} ± {v.std(ddof=1) if v.size > 1 else 0.0:.3g}"
 
 
+# Readings of the weight-mutation step (SPEC 3.3 [A]) an experiment can run side by side:
+# "fixed" is the default U(-0.1, 0.1); "mu" is N(0, mu), the step scaled by the offspring's own
+# mu as [XF] layer_mutate_weights does. Configurations of the "mu" reading get the suffix "-mu".
+MUTATION_SCALES = {
+    "fixed": ("", {}),
+    "mu": ("-mu", {"mutation_scale": "mu", "mutation_distribution": "normal"}),
+}
+
+
+def add_mutation_scale_option(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument(
+        "--mutation-scale",
+        choices=[*MUTATION_SCALES, "both"],
+        default="fixed",
+        dest="mutation_scale",
+        help="weight-mutation step (SPEC 3.3 [A]): fixed U(-0.1, 0.1) (default), mu: N(0, mu), "
+        "both: run both (configurations '<name>' and '<name>-mu')",
+    )
+
+
+def mutation_variants(args) -> list[tuple[str, dict]]:
+    """(config-name suffix, XCSFConfig overrides) for each reading --mutation-scale asks for."""
+    keys = list(MUTATION_SCALES) if args.mutation_scale == "both" else [args.mutation_scale]
+    return [MUTATION_SCALES[k] for k in keys]
+
+
 def experiment_parser(
     doc: str | None, quick_help: str, paper_help: str, population: bool = False
 ) -> argparse.ArgumentParser:

@@ -2,6 +2,7 @@
 
     python -m experiments.grid_nxcsf --quick              # minutes on 2 CPU cores
     python -m experiments.grid_nxcsf --paper --net both   # N = 20000, 20000 trials, 10 seeds
+    python -m experiments.grid_nxcsf --quick --mutation-scale both  # both weight-step readings
 
 Each network kind runs as one batched `jaxlcs.runner.Run` over all seeds. A run checkpoints to
 `<out>/<net>.ckpt` as it goes and resumes from there when restarted; a finished kind is stored in
@@ -14,7 +15,7 @@ from __future__ import annotations
 import sys
 
 from experiments import driver
-from experiments.common import experiment_parser
+from experiments.common import add_mutation_scale_option, experiment_parser, mutation_variants
 from experiments.driver import per_seed_metrics, save_curves, summarise_config  # noqa: F401
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run  # noqa: F401 - tests build runs of this experiment
@@ -40,9 +41,10 @@ def table(summary: dict) -> str:
     return driver.table(summary, NAMES, PAPER)
 
 
-def make_config(net: str, n: int, max_hidden: int) -> XCSFConfig:
-    """The paper's parameters (XCSFConfig defaults) at population size n."""
-    return XCSFConfig(net=net, N=n, max_hidden=max_hidden)
+def make_config(net: str, n: int, max_hidden: int, **overrides) -> XCSFConfig:
+    """The paper's parameters (XCSFConfig defaults) at population size n, with `overrides` (the
+    [A] readings an option selects)."""
+    return XCSFConfig(net=net, N=n, max_hidden=max_hidden, **overrides)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -50,13 +52,19 @@ def main(argv: list[str] | None = None) -> dict:
         __doc__, "the quick profile", "N=20000, 20000 trials, 10 seeds", population=True
     )
     ap.add_argument("--net", choices=["snn", "mlp", "both"], default="both")
+    add_mutation_scale_option(ap)
     args = ap.parse_args(argv)
     _, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
     n = args.N or profile["N"]
     max_hidden = args.max_hidden or profile["max_hidden"]
-    specs = [driver.Spec(net, ENV, make_config(net, n, max_hidden)) for net in nets]
-    return driver.run_profile("grid_nxcsf", args, PROFILES, specs, NAMES, PAPER)
+    specs = [
+        driver.Spec(net + suffix, ENV, make_config(net, n, max_hidden, **overrides))
+        for suffix, overrides in mutation_variants(args)
+        for net in nets
+    ]
+    names = sorted(s.name for s in specs)
+    return driver.run_profile("grid_nxcsf", args, PROFILES, specs, names, PAPER)
 
 
 if __name__ == "__main__":

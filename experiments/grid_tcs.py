@@ -3,11 +3,13 @@
     python -m experiments.grid_tcs --quick                    # minutes on 2 CPU cores
     python -m experiments.grid_tcs --paper                    # N = 20000, 20000 trials, 10 seeds
     python -m experiments.grid_tcs --quick --time-base both   # both readings of t_t (SPEC 8.2)
+    python -m experiments.grid_tcs --quick --mutation-scale both  # both weight-step readings
 
 TCS with phi 0.45, rho 0.005, timeout 20 and the Sect. 7 parameters otherwise. Steps-to-goal
 counts [M] formations (SPEC 4.10); an optimal probe takes n* moves in ceil(n*/20) = 2 formations
 (SPEC 5.2). The payoff's t_t counts [M] formations by default; `--time-base steps` counts discrete
-steps, `both` runs both (configurations "<net>" and "<net>-steps"). Results, checkpoints and
+steps, `both` runs both (configurations "<net>" and "<net>-steps"); `--mutation-scale mu` adds
+"-mu" (SPEC 3.3 [A], `experiments.common.MUTATION_SCALES`). Results, checkpoints and
 resumption as `experiments.driver`.
 """
 
@@ -16,7 +18,7 @@ from __future__ import annotations
 import sys
 
 from experiments import driver, grid_nxcsf
-from experiments.common import experiment_parser
+from experiments.common import add_mutation_scale_option, experiment_parser, mutation_variants
 from jaxlcs.config import XCSFConfig
 
 ENV = "gridworld"
@@ -37,8 +39,12 @@ def config_name(net: str, base: str) -> str:
     return net if base == DEFAULT_TIME_BASE else f"{net}-{base}"
 
 
-def make_config(net: str, n: int, max_hidden: int, base: str = DEFAULT_TIME_BASE) -> XCSFConfig:
-    return XCSFConfig(net=net, N=n, max_hidden=max_hidden, tcs=True, tcs_time_base=base, **TCS)
+def make_config(
+    net: str, n: int, max_hidden: int, base: str = DEFAULT_TIME_BASE, **overrides
+) -> XCSFConfig:
+    return XCSFConfig(
+        net=net, N=n, max_hidden=max_hidden, tcs=True, tcs_time_base=base, **TCS, **overrides
+    )
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -49,6 +55,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument(
         "--time-base", choices=["formations", "steps", "both"], default=DEFAULT_TIME_BASE
     )
+    add_mutation_scale_option(ap)
     args = ap.parse_args(argv)
     _, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
@@ -56,7 +63,8 @@ def main(argv: list[str] | None = None) -> dict:
     n = args.N or profile["N"]
     max_hidden = args.max_hidden or profile["max_hidden"]
     specs = [
-        driver.Spec(config_name(net, b), ENV, make_config(net, n, max_hidden, b))
+        driver.Spec(config_name(net, b) + suffix, ENV, make_config(net, n, max_hidden, b, **kw))
+        for suffix, kw in mutation_variants(args)
         for b in bases
         for net in nets
     ]

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 NET_KINDS = ("snn", "mlp")
 MUTATION_DISTRIBUTIONS = ("uniform", "normal")
+MUTATION_SCALES = ("fixed", "mu")
 TCS_TIME_BASES = ("formations", "steps")
 MERGE_ON = ("network", "genome")
 CONNECTION_SELECTION = ("per_link", "per_network")
@@ -77,6 +78,9 @@ class XCSFConfig:
     # Weight mutation (SPEC 3.3 [A])
     mutation_size: float = 0.1
     mutation_distribution: str = "uniform"
+    # "fixed": the step's scale s is mutation_size; "mu": s is the offspring's own mu, the reading
+    # of [P]'s "mutates itself by this value" that [XF] layer_mutate_weights uses (N(0, mu)).
+    mutation_scale: str = "fixed"
     # Macroclassifiers (SPEC 1.15, 3.6 [A]): "network" merges an offspring whose network equals an
     # existing one (3.3-3.5 left it unchanged); "genome" also requires equal rates, which 3.2's
     # continuous self-adaptation almost never leaves equal, so merging all but stops.
@@ -132,6 +136,10 @@ class XCSFConfig:
             raise ValueError(
                 f"mutation_distribution must be one of {MUTATION_DISTRIBUTIONS}, "
                 f"got {self.mutation_distribution!r}"
+            )
+        if self.mutation_scale not in MUTATION_SCALES:
+            raise ValueError(
+                f"mutation_scale must be one of {MUTATION_SCALES}, got {self.mutation_scale!r}"
             )
         if self.merge_on not in MERGE_ON:
             raise ValueError(f"merge_on must be one of {MERGE_ON}, got {self.merge_on!r}")

@@ -12,7 +12,8 @@ Every operator keeps the canonical form (disabled links weight 0, dead neurons s
 so that equal networks compare equal element by element (SPEC 1.15).
 
 Choices tagged [A] (SPEC §8.5):
-- 3.3: the weight step is U(-s, s) (or N(0, s)), s = `config.mutation_size`, then clamped to
+- 3.3: the weight step is U(-s, s) (or N(0, s)), s = `config.mutation_size` (or the offspring's
+  mu with `mutation_scale="mu"`, as [XF] does), then clamped to
   [0, 1] (SNN) or [-1, 1] (MLP). MLP biases of alive hidden neurons and of the outputs mutate like
   weights, with probability mu each, clamped to [-1, 1] (SPEC 2.2 [A]).
 - 3.4: a new neuron takes the lowest free hidden slot, so the same growth gives the same layout.
@@ -251,10 +252,11 @@ def _rate_floor(rate_min: float) -> float:
 
 
 def _weight_step(
-    rng: np.random.Generator, config: XCSFConfig, shape: tuple[int, ...]
+    rng: np.random.Generator, config: XCSFConfig, shape: tuple[int, ...], mu: float
 ) -> np.ndarray:
-    """SPEC 3.3 [A]: U(-s, s) or N(0, s) steps with s = config.mutation_size."""
-    s = config.mutation_size
+    """SPEC 3.3 [A]: U(-s, s) or N(0, s) steps with s = config.mutation_size, or s = mu (the
+    offspring's adapted rate) when config.mutation_scale == "mu"."""
+    s = mu if config.mutation_scale == "mu" else config.mutation_size
     if config.mutation_distribution == "normal":
         return rng.normal(0.0, s, shape)
     return rng.uniform(-s, s, shape)
@@ -307,14 +309,16 @@ def mutate(
 
     # 3.3: each enabled weight steps with probability mu; disabled links stay 0 (canonical form).
     hit = enabled & (rng.random(shape) < mu)
-    weights = np.where(hit, np.clip(weights + _weight_step(rng, config, shape), w_lo, 1.0), weights)
+    weights = np.where(
+        hit, np.clip(weights + _weight_step(rng, config, shape, mu), w_lo, 1.0), weights
+    )
     n_bias = 0
     if not snn:
         # SPEC 2.2 [A]: MLP biases of alive hidden neurons and of the outputs mutate like weights.
         bias_alive = np.concatenate([alive, np.ones(N_OUTPUTS, bool)])
         bias_hit = bias_alive & (rng.random(bias.shape) < mu)
         bias = np.where(
-            bias_hit, np.clip(bias + _weight_step(rng, config, bias.shape), -1.0, 1.0), bias
+            bias_hit, np.clip(bias + _weight_step(rng, config, bias.shape, mu), -1.0, 1.0), bias
         )
         n_bias = int(bias_hit.sum())
 

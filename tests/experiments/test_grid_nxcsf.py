@@ -42,3 +42,18 @@ def test_interrupted_run_resumes_from_checkpoint(tmp_path, capsys):
     assert "resuming" in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
     assert summary["configs"]["mlp"]["seeds"] == [0, 1]
+
+
+def test_mutation_scale_both_runs_each_reading_under_its_own_name(tmp_path, capsys):
+    """--mutation-scale both: '<net>' keeps the default U(-0.1, 0.1) step, '<net>-mu' N(0, mu)."""
+    out = tmp_path / "res"
+    grid_nxcsf.main([*TINY, "--net", "mlp", "--mutation-scale", "both", "--out", str(out)])
+    configs = json.loads((out / "summary.json").read_text())["configs"]
+    assert set(configs) == {"mlp", "mlp-mu"}
+    fixed, scaled = configs["mlp"]["config"], configs["mlp-mu"]["config"]
+    assert (fixed["mutation_scale"], fixed["mutation_distribution"]) == ("fixed", "uniform")
+    assert (scaled["mutation_scale"], scaled["mutation_distribution"]) == ("mu", "normal")
+    assert {k: v for k, v in fixed.items() if not k.startswith("mutation_")} == {
+        k: v for k, v in scaled.items() if not k.startswith("mutation_")
+    }
+    assert "mlp-mu (ours)" in capsys.readouterr().out

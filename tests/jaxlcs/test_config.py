@@ -48,6 +48,7 @@ def test_defaults_are_the_papers():
         ("birth_link_p", 1.5),
         ("rate_min", 0.0),
         ("mutation_distribution", "cauchy"),
+        ("mutation_scale", "sigma"),
         ("merge_on", "condition"),
         ("connection_selection", "per_neuron"),
         ("cover_batch", 0),

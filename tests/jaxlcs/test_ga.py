@@ -396,6 +396,39 @@ def test_weight_steps_have_the_configured_size(distribution):
     assert abs(steps.std() / sd - 1.0) < 0.05
 
 
+@pytest.mark.parametrize("distribution", ["uniform", "normal"])
+def test_weight_steps_scale_with_the_offsprings_mu(distribution):
+    """3.3 [A], mutation_scale="mu": the step's scale is the offspring's adapted mu ([XF])."""
+    floor = 2.0**-30
+    config = XCSFConfig(
+        net="snn",
+        max_hidden=4,
+        rate_min=floor,
+        mutation_distribution=distribution,
+        mutation_scale="mu",
+        mutation_size=0.5,  # ignored under mutation_scale="mu"
+    )
+    parent = _simple(max_hidden=4, n_alive=4, rates=(0.1, floor, floor, floor))
+    parent.weights[parent.enabled] = 0.5  # the scales drawn stay far below the clamps
+    rng = np.random.default_rng(15)
+    z = []
+    for _ in range(600):
+        child, _ = mutate(rng, parent, config, 2)
+        mu = float(child.rates[0])
+        if mu > 0.12:  # keep clear of the clamps at 0 and 1 (0.5 +- 3 sd)
+            continue
+        diff = child.weights.astype(np.float64) - parent.weights
+        steps = diff[diff != 0]
+        if distribution == "uniform":
+            assert np.all(np.abs(steps) <= mu * (1 + 1e-5) + 1e-7)
+        z.append(steps / mu)
+    z = np.concatenate(z)
+    sd = 1 / math.sqrt(3) if distribution == "uniform" else 1.0
+    assert z.size > 300
+    assert abs(z.mean()) <= SD * sd / math.sqrt(z.size)
+    assert abs(z.std() / sd - 1.0) < 0.08
+
+
 def test_rates_self_adapt_log_normally():
     """3.2: log(rate'/rate) ~ N(0, 1), independently per rate, away from the clamps."""
     config = XCSFConfig(max_hidden=3, rate_min=2.0**-40)
