@@ -68,18 +68,23 @@ def make_config(n: int, max_hidden: int, timeout: int = 200) -> XCSFConfig:
 
 
 def switch_shares(counters: dict) -> dict:
-    """Per seed: action changes by re-selection in a continuing set vs by don't-match drops."""
-    recomputed = np.asarray(counters["action_switches"], float)
-    dont_match = np.asarray(counters["drop_none_match"], float) + np.asarray(
-        counters["drop_roulette"], float
-    )
-    total = recomputed + dont_match
-    share = np.where(total > 0, recomputed / np.where(total > 0, total, 1), np.nan)
-    return {
-        "recomputed": recomputed.tolist(),
-        "dont_match": dont_match.tolist(),
-        "recomputed_share": share.tolist(),
-    }
+    """Per seed: action changes by re-selection in a continuing set vs by don't-match drops, over
+    all trials and over exploit trials only ("exploit_" keys; the learnt policy's own switches,
+    without explore trials' roulette choices)."""
+    out = {}
+    for prefix in ("", "exploit_"):
+        if f"{prefix}action_switches" not in counters:
+            continue
+        recomputed = np.asarray(counters[f"{prefix}action_switches"], float)
+        dont_match = np.asarray(counters[f"{prefix}drop_none_match"], float) + np.asarray(
+            counters[f"{prefix}drop_roulette"], float
+        )
+        total = recomputed + dont_match
+        share = np.where(total > 0, recomputed / np.where(total > 0, total, 1), np.nan)
+        out[f"{prefix}recomputed"] = recomputed.tolist()
+        out[f"{prefix}dont_match"] = dont_match.tolist()
+        out[f"{prefix}recomputed_share"] = share.tolist()
+    return out
 
 
 def greedy_trajectory(run: Run, seed_index: int = 0, key: int = 0) -> np.ndarray:
@@ -114,11 +119,14 @@ def main(argv: list[str] | None = None) -> dict:
     out = driver.results_folder("khepera", args, name)
     entry = summary["configs"]["snn"]
     entry["switches"] = switch_shares(entry["counters"])
-    shares = [v for v in entry["switches"]["recomputed_share"] if np.isfinite(v)]
-    print(
-        "action changes by re-selection: "
-        + (f"{np.mean(shares):.0%} of switches (paper: 68%)" if shares else "none recorded")
-    )
+    for prefix, trials in (("", "all trials"), ("exploit_", "exploit trials")):
+        shares = [
+            v for v in entry["switches"].get(f"{prefix}recomputed_share", []) if np.isfinite(v)
+        ]
+        print(
+            f"action changes by re-selection, {trials}: "
+            + (f"{np.mean(shares):.0%} of switches (paper: 68%)" if shares else "none recorded")
+        )
     final_ckpt = out / "snn.final.ckpt"
     if final_ckpt.exists():
         run = Run.load(final_ckpt)

@@ -176,7 +176,11 @@ class Run:
         self.steps_taken = 0
         counter_names = ["ga_events", "growth_refused", "removal_refused", "cover_failures"]
         if config.tcs:
-            counter_names += [*tcs.REASONS, "action_switches"]
+            # Each TCS counter once over all trials and once over exploit trials only
+            # ("exploit_<name>"): the switch shares of the paper's robot run (Sect. 9) are about
+            # what the learnt policy does, which explore trials' roulette choices blur.
+            names = [*tcs.REASONS, "action_switches"]
+            counter_names += names + [f"exploit_{n}" for n in names]
         self.counters = {name: np.zeros(s_count, np.int64) for name in counter_names}
         self.curves: list[dict[str, list]] = [
             {
@@ -211,9 +215,12 @@ class Run:
         active = ~self.finished
         self.counters["cover_failures"] += out.cover_failed & active
         if self.config.tcs:
+            exploit = active & (out.mode == xcsf.EXPLOIT)
             for i, name in enumerate(tcs.REASONS):
                 self.counters[name] += (out.reason == i) & active
+                self.counters[f"exploit_{name}"] += (out.reason == i) & exploit
             self.counters["action_switches"] += out.switched & active
+            self.counters["exploit_action_switches"] += out.switched & exploit
         events = out.ga & active[:, None]
         if events.any():
             self._run_ga(events, out.parents)
@@ -406,7 +413,11 @@ class Run:
         run.trials_done = blob["trials_done"]
         run.ee_done = blob["ee_done"]
         run.steps_taken = blob["steps_taken"]
-        run.counters = blob["counters"]
+        # Checkpoints written before the exploit-only TCS counters existed lack them.
+        run.counters = {
+            **{k: np.zeros_like(v) for k, v in run.counters.items()},
+            **blob["counters"],
+        }
         run.curves = blob["curves"]
         run.wall_time = blob["wall_time"]
         return run

@@ -85,10 +85,19 @@ def test_khepera_config_follows_the_paper():
     assert cfg.initial_hidden == 6 and cfg.birth_link_p == 0.5
     assert cfg.rate_init_max == (0.02, 0.02, 1.0, 0.02)
     shares = khepera.switch_shares(
-        {"action_switches": [68, 0], "drop_none_match": [20, 0], "drop_roulette": [12, 0]}
+        {
+            "action_switches": [68, 0],
+            "drop_none_match": [20, 0],
+            "drop_roulette": [12, 0],
+            "exploit_action_switches": [3, 0],
+            "exploit_drop_none_match": [1, 0],
+            "exploit_drop_roulette": [0, 0],
+        }
     )
     assert shares["recomputed_share"][0] == pytest.approx(0.68)
     assert np.isnan(shares["recomputed_share"][1])
+    assert shares["exploit_recomputed"] == [3.0, 0.0] and shares["exploit_dont_match"] == [1.0, 0.0]
+    assert shares["exploit_recomputed_share"][0] == pytest.approx(0.75)
 
 
 @pytest.mark.slow
@@ -97,6 +106,10 @@ def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
     khepera.main(["--trials", "2", "--N", "40", "--max-steps", "60", "--no-progress",
                   "--out", str(out)])  # fmt: skip
     entry = _summary(out)["configs"]["snn"]
-    assert set(entry["switches"]) == {"recomputed", "dont_match", "recomputed_share"}
+    assert set(entry["switches"]) == {
+        f"{p}{k}"
+        for p in ("", "exploit_")
+        for k in ("recomputed", "dont_match", "recomputed_share")
+    }
     assert (out / "trajectory.png").stat().st_size > 0
     assert 1 <= entry["trajectory_steps"] <= 61

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from envs import GridParams
+from jaxlcs import tcs
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import legal_links, live_links
 from jaxlcs.runner import Run
@@ -71,6 +72,27 @@ def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs):
         assert _curves(resumed, i) == _curves(full, i)
     assert resumed.steps_taken == full.steps_taken
     _assert_trees_equal(jax.device_get(resumed.state), jax.device_get(full.state))
+
+
+def test_exploit_tcs_counters_agree_with_the_exploit_curves():
+    """The exploit-only TCS counters against the per-trial curves recorded at trial end: every
+    move after a trial's first resolves the set in control (one reason each), and every drop
+    forms one more [M]."""
+    cfg = _cfg("snn", tcs=True, theta_ga=5.0, timeout=5)
+    run = _run(cfg, [1, 2], 8)
+    run.run(progress=False)
+    c = run.counters
+    for i in range(2):
+        steps = np.asarray(run.curves[i]["exploit_steps"])
+        formations = np.asarray(run.curves[i]["exploit_formations"])
+        resolved = sum(int(c[f"exploit_{r}"][i]) for r in tcs.REASONS)
+        drops = sum(int(c[f"exploit_{r}"][i]) for r in tcs.REASONS if r.startswith("drop"))
+        assert resolved == np.sum(steps - 1)
+        assert drops == np.sum(formations - 1) > 0
+        for name in [*tcs.REASONS, "action_switches"]:
+            assert 0 <= c[f"exploit_{name}"][i] <= c[name][i]
+        # Explore trials resolve sets too, so the totals are larger.
+        assert sum(int(c[r][i]) for r in tcs.REASONS) > resolved
 
 
 def test_step_kernels_do_not_recompile_after_warmup():
