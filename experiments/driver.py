@@ -33,7 +33,13 @@ METRIC_SOURCE = {
     "connectivity": "connectivity",
     "macroclassifiers": "macroclassifiers",
 }
-COLUMNS = ("stability", *METRIC_SOURCE, "final_exploit_steps", "final_exploit_formations")
+COLUMNS = (
+    "stability",
+    *METRIC_SOURCE,
+    "final_exploit_steps",
+    "final_exploit_formations",
+    "final_exploit_goal",
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +54,8 @@ class Spec:
 
 def per_seed_metrics(results: dict) -> dict[str, list]:
     """Table columns per seed from `Run.results()`; stability is None for unstabilised seeds.
-    final_exploit_*: the mean over the last 10% of exploit trials (formations under TCS only)."""
+    final_exploit_*: the mean over the last 10% of exploit trials (formations under TCS only; goal:
+    the share of those trials that reached the goal rather than the trial cap)."""
     seeds = results["seeds"]
     out = {
         "stability": [
@@ -63,6 +70,7 @@ def per_seed_metrics(results: dict) -> dict[str, list]:
     for col, curve in (
         ("final_exploit_steps", "exploit_steps"),
         ("final_exploit_formations", "exploit_formations"),
+        ("final_exploit_goal", "exploit_goal"),
     ):
         if curve in seeds[0]["curves"]:
             out[col] = [float(np.mean(s["curves"][curve][-tail:])) for s in seeds]

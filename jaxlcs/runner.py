@@ -189,6 +189,8 @@ class Run:
                 "probe_steps": [],
                 "probe_opt": [],
                 "probe_optimal": [],
+                # whether each trial ended at the goal (False: the trial cap ended it)
+                **{f"{k}_goal": [] for k in ("explore", "exploit", "probe")},
                 **(
                     {f"{k}_formations": [] for k in ("explore", "exploit", "probe")}
                     if config.tcs
@@ -273,6 +275,8 @@ class Run:
             steps = int(out.steps[s])
             self.trials_done[s] += 1
             kind = _TRIAL_KIND[mode]
+            if f"{kind}_goal" in c:  # checkpoints from before the goal curves resume without them
+                c[f"{kind}_goal"].append(bool(out.goal[s]))
             if self.config.tcs:
                 c[f"{kind}_formations"].append(int(out.formations[s]))
             if mode == xcsf.PROBE:

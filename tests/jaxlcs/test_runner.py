@@ -74,6 +74,22 @@ def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs):
     _assert_trees_equal(jax.device_get(resumed.state), jax.device_get(full.state))
 
 
+def test_goal_curves_tell_goal_from_cap():
+    """<kind>_goal: a grid trial ends at the goal or at the cap, never both."""
+    # Coarse steps and a 10-move cap (optimum 4 moves), so that both endings occur.
+    params = GridParams(step=0.25, goal=1.4, max_steps=10)
+    run = Run("gridworld", _cfg("mlp"), seeds=[0, 1], n_trials=12, env_params=params)
+    run.run(progress=False)
+    for c in run.curves:
+        for kind in ("explore", "exploit", "probe"):
+            steps, goal = np.asarray(c[f"{kind}_steps"]), np.asarray(c[f"{kind}_goal"], bool)
+            assert steps.shape == goal.shape and steps.size > 0
+            assert np.all(steps[~goal] == params.max_steps)
+            assert np.all(steps[goal] <= params.max_steps)
+    goals = np.concatenate([c["explore_goal"] + c["exploit_goal"] for c in run.curves])
+    assert goals.any() and not goals.all()
+
+
 def test_exploit_tcs_counters_agree_with_the_exploit_curves():
     """The exploit-only TCS counters against the per-trial curves recorded at trial end: every
     move after a trial's first resolves the set in control (one reason each), and every drop
