@@ -37,7 +37,9 @@ PROFILES = {  # no probe start in the arena
         "trials": 6,
         "seeds": 1,
         "max_hidden": 8,
-        "max_steps": 1500,
+        # The paper's cap: at 1500 periods almost no trial reaches the goal (4 of 207 at N = 1000),
+        # so the reward is never seen; at 10000 about three in four do.
+        "max_steps": 10000,
         "probes": False,
     },
     "paper": {
