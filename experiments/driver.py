@@ -14,6 +14,7 @@ Layout of an experiment's results folder `<out>/` (what `jaxlcs.plots` and the n
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import sys
 from collections.abc import Sequence
@@ -164,9 +165,12 @@ def run_specs(
     summary.setdefault("configs", {})
     summary.update(experiment=experiment, profile=profile, machine=machine_info())
     for spec in specs:
-        if spec.name in summary["configs"] and not force:
-            print(f"{spec.name}: finished earlier, skipping (use --force to rerun)")
-            continue
+        done = summary["configs"].get(spec.name)
+        if done is not None and not force:
+            if _same_settings(done, spec, n_seeds, n_trials):
+                print(f"{spec.name}: finished earlier, skipping (use --force to rerun)")
+                continue
+            print(f"{spec.name}: the result in {summary_path} is for other settings; rerunning")
         ckpt = out / f"{spec.name}.ckpt"
         run = None
         if ckpt.exists() and not force:
@@ -198,6 +202,23 @@ def run_specs(
         write_json(summary_path, summary)
         os.replace(ckpt, out / f"{spec.name}.final.ckpt")
     return summary
+
+
+def _same_settings(entry: dict, spec: Spec, n_seeds: int, n_trials: int) -> bool:
+    """Whether a finished summary entry was run with this spec's config, trials and seeds (the
+    config compared as JSON stores it, so tuples and lists compare equal; a field the entry
+    predates counts as its default)."""
+
+    def as_json(config: XCSFConfig) -> dict:
+        return json.loads(json.dumps(dataclasses.asdict(config)))
+
+    stored = {**as_json(XCSFConfig()), **entry.get("config", {})}
+    return (
+        stored == as_json(spec.config)
+        and entry.get("env") == spec.env
+        and entry.get("n_trials") == n_trials
+        and len(entry.get("seeds", ())) == n_seeds
+    )
 
 
 def profile_of(args, profiles: dict) -> tuple[str, dict]:

@@ -57,3 +57,14 @@ def test_mutation_scale_both_runs_each_reading_under_its_own_name(tmp_path, caps
         k: v for k, v in scaled.items() if not k.startswith("mutation_")
     }
     assert "mlp-mu (ours)" in capsys.readouterr().out
+
+
+def test_finished_result_for_other_settings_is_rerun_not_reused(tmp_path, capsys):
+    out = tmp_path / "res"
+    args = [*TINY, "--net", "mlp", "--out", str(out)]
+    grid_nxcsf.main(args)
+    capsys.readouterr()
+    grid_nxcsf.main([*args, "--N", "70"])  # argparse keeps the last --N
+    text = capsys.readouterr().out
+    assert "for other settings; rerunning" in text and "skipping" not in text
+    assert json.loads((out / "summary.json").read_text())["configs"]["mlp"]["config"]["N"] == 70
