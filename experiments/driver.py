@@ -165,9 +165,10 @@ def run_specs(
     summary.setdefault("configs", {})
     summary.update(experiment=experiment, profile=profile, machine=machine_info())
     for spec in specs:
-        done = summary["configs"].get(spec.name)
-        if done is not None and not force:
-            if _same_settings(done, spec, n_seeds, n_trials):
+        want = _settings(spec.config, spec.env, n_trials, n_seeds)
+        entry = summary["configs"].get(spec.name)
+        if entry is not None and not force:
+            if _entry_settings(entry) == want:
                 print(f"{spec.name}: finished earlier, skipping (use --force to rerun)")
                 continue
             print(f"{spec.name}: the result in {summary_path} is for other settings; rerunning")
@@ -175,13 +176,7 @@ def run_specs(
         run = None
         if ckpt.exists() and not force:
             run = Run.load(ckpt)
-            same = (
-                run.config == spec.config
-                and run.env_name == spec.env
-                and run.n_trials == n_trials
-                and len(run.seeds) == n_seeds
-            )
-            if not same:
+            if _settings(run.config, run.env_name, run.n_trials, len(run.seeds)) != want:
                 print(f"{spec.name}: checkpoint {ckpt} is for other settings; starting afresh")
                 run = None
             else:
@@ -204,21 +199,21 @@ def run_specs(
     return summary
 
 
-def _same_settings(entry: dict, spec: Spec, n_seeds: int, n_trials: int) -> bool:
-    """Whether a finished summary entry was run with this spec's config, trials and seeds (the
-    config compared as JSON stores it, so tuples and lists compare equal; a field the entry
-    predates counts as its default)."""
+def _config_json(config: XCSFConfig) -> dict:
+    """A config as summary.json stores it (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(config)))
 
-    def as_json(config: XCSFConfig) -> dict:
-        return json.loads(json.dumps(dataclasses.asdict(config)))
 
-    stored = {**as_json(XCSFConfig()), **entry.get("config", {})}
-    return (
-        stored == as_json(spec.config)
-        and entry.get("env") == spec.env
-        and entry.get("n_trials") == n_trials
-        and len(entry.get("seeds", ())) == n_seeds
-    )
+def _settings(config: XCSFConfig, env: str, n_trials: int, n_seeds: int) -> tuple:
+    """What a finished result or a checkpoint must share with a spec to be reused."""
+    return _config_json(config), env, n_trials, n_seeds
+
+
+def _entry_settings(entry: dict) -> tuple:
+    """`_settings` of a finished summary entry; a config field the entry predates counts as its
+    default."""
+    config = {**_config_json(XCSFConfig()), **entry.get("config", {})}
+    return config, entry.get("env"), entry.get("n_trials"), len(entry.get("seeds", ()))
 
 
 def profile_of(args, profiles: dict) -> tuple[str, dict]:
