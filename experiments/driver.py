@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+import envs
 from experiments.common import format_table, machine_info, mean_std_text, read_json, write_json
 from jaxlcs import metrics
 from jaxlcs.config import XCSFConfig
@@ -94,6 +95,7 @@ def summarise_config(results: dict) -> dict:
     counters = [k for k in counters if k not in ("time_to_stability", "stabilised")]
     entry = {
         "env": results["env"],
+        "env_params": results["env_params"],
         "config": results["config"],
         "n_trials": results["n_trials"],
         "probes": results.get("probes", True),
@@ -156,8 +158,9 @@ def run_specs(
 ) -> dict:
     """Run every spec not finished earlier (resuming from its checkpoint), saving as it goes.
 
-    A finished configuration is in `summary.json` and is skipped unless `force`. A checkpoint for
-    other settings (config, trials, seeds) is set aside and the configuration starts afresh.
+    A finished configuration is in `summary.json` and is skipped unless `force`; one finished with
+    other settings (config, env and its params, trials, seeds) is rerun. A checkpoint for other
+    settings is set aside and the configuration starts afresh.
     """
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "summary.json"
@@ -165,10 +168,14 @@ def run_specs(
     summary.setdefault("configs", {})
     summary.update(experiment=experiment, profile=profile, machine=machine_info())
     for spec in specs:
-        want = _settings(spec.config, spec.env, n_trials, n_seeds)
+        params = spec.env_params if spec.env_params is not None else envs.make(spec.env)[1]
+        want = _settings(spec.config, spec.env, params, n_trials, n_seeds)
         entry = summary["configs"].get(spec.name)
         if entry is not None and not force:
-            if _entry_settings(entry) == want:
+            # A result from before env params were recorded ran on the env's defaults: it is
+            # reused only for a spec that asks for the defaults.
+            legacy = params if spec.env_params is None else None
+            if _entry_settings(entry, legacy) == want:
                 print(f"{spec.name}: finished earlier, skipping (use --force to rerun)")
                 continue
             print(f"{spec.name}: the result in {summary_path} is for other settings; rerunning")
@@ -176,7 +183,8 @@ def run_specs(
         run = None
         if ckpt.exists() and not force:
             run = Run.load(ckpt)
-            if _settings(run.config, run.env_name, run.n_trials, len(run.seeds)) != want:
+            have = _settings(run.config, run.env_name, run.env_params, run.n_trials, len(run.seeds))
+            if have != want:
                 print(f"{spec.name}: checkpoint {ckpt} is for other settings; starting afresh")
                 run = None
             else:
@@ -199,21 +207,26 @@ def run_specs(
     return summary
 
 
-def _config_json(config: XCSFConfig) -> dict:
-    """A config as summary.json stores it (tuples become lists)."""
-    return json.loads(json.dumps(dataclasses.asdict(config)))
+def _json(obj) -> dict:
+    """A config or env params dataclass as summary.json stores it (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(obj)))
 
 
-def _settings(config: XCSFConfig, env: str, n_trials: int, n_seeds: int) -> tuple:
+def _settings(config: XCSFConfig, env: str, env_params, n_trials: int, n_seeds: int) -> tuple:
     """What a finished result or a checkpoint must share with a spec to be reused."""
-    return _config_json(config), env, n_trials, n_seeds
+    return _json(config), env, _json(env_params), n_trials, n_seeds
 
 
-def _entry_settings(entry: dict) -> tuple:
-    """`_settings` of a finished summary entry; a config field the entry predates counts as its
-    default."""
-    config = {**_config_json(XCSFConfig()), **entry.get("config", {})}
-    return config, entry.get("env"), entry.get("n_trials"), len(entry.get("seeds", ()))
+def _entry_settings(entry: dict, legacy_params=None) -> tuple:
+    """`_settings` of a finished summary entry. A config field the entry predates counts as its
+    default; an entry without env params counts as run with `legacy_params` (None: unknown, which
+    matches nothing)."""
+    config = {**_json(XCSFConfig()), **entry.get("config", {})}
+    if "env_params" in entry:
+        params = entry["env_params"]
+    else:
+        params = None if legacy_params is None else _json(legacy_params)
+    return config, entry.get("env"), params, entry.get("n_trials"), len(entry.get("seeds", ()))
 
 
 def profile_of(args, profiles: dict) -> tuple[str, dict]:

@@ -358,6 +358,7 @@ class Run:
             )
         return {
             "env": self.env_name,
+            "env_params": dataclasses.asdict(self.env_params),
             "config": dataclasses.asdict(self.config),
             "n_trials": self.n_trials,
             "record_every": self.record_every,

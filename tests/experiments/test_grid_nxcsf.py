@@ -4,7 +4,8 @@ import json
 
 import numpy as np
 
-from experiments import grid_nxcsf
+from envs.gridworld import GridParams
+from experiments import driver, grid_nxcsf
 
 TINY = ["--trials", "4", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
 
@@ -68,3 +69,30 @@ def test_finished_result_for_other_settings_is_rerun_not_reused(tmp_path, capsys
     text = capsys.readouterr().out
     assert "for other settings; rerunning" in text and "skipping" not in text
     assert json.loads((out / "summary.json").read_text())["configs"]["mlp"]["config"]["N"] == 70
+
+
+def test_finished_result_for_other_env_params_is_rerun_not_reused(tmp_path, capsys):
+    """Env params are part of the settings: a result for another trial cap is not reused, and a
+    result from before env params were recorded is reused only where the spec asks for defaults."""
+    out = tmp_path / "res"
+    config = grid_nxcsf.make_config("mlp", 60, 4)
+
+    def run(params):
+        spec = driver.Spec("mlp", grid_nxcsf.ENV, config, params)
+        driver.run_specs("t", "tiny", [spec], out, n_seeds=1, n_trials=2, progress=False)
+        return capsys.readouterr().out
+
+    def strip_env_params():
+        summary = json.loads((out / "summary.json").read_text())
+        del summary["configs"]["mlp"]["env_params"]
+        (out / "summary.json").write_text(json.dumps(summary))
+
+    run(None)  # the env's default params
+    strip_env_params()
+    assert "skipping" in run(None)
+    assert "for other settings; rerunning" in run(GridParams(max_steps=40))
+    stored = json.loads((out / "summary.json").read_text())["configs"]["mlp"]["env_params"]
+    assert stored["max_steps"] == 40
+    assert "skipping" in run(GridParams(max_steps=40))
+    strip_env_params()
+    assert "for other settings; rerunning" in run(GridParams(max_steps=40))
