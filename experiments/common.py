@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -83,30 +84,68 @@ def mean_std_text(values: Sequence[float]) -> str:
     return f"{v.mean():.4g} ± {v.std(ddof=1) if v.size > 1 else 0.0:.3g}"
 
 
-# Readings of the weight-mutation step (SPEC 3.3 [A]) an experiment can run side by side:
-# "fixed" is the default U(-0.1, 0.1); "mu" is N(0, mu), the step scaled by the offspring's own
-# mu as [XF] layer_mutate_weights does. Configurations of the "mu" reading get the suffix "-mu".
-MUTATION_SCALES = {
-    "fixed": ("", {}),
-    "mu": ("-mu", {"mutation_scale": "mu", "mutation_distribution": "normal"}),
-}
+@dataclasses.dataclass(frozen=True)
+class Reading:
+    """An [A] choice of SPEC that an experiment can run side by side: each option maps to the
+    suffix its configurations' names get ("" for the default) and the XCSFConfig overrides."""
+
+    flag: str
+    default: str
+    options: dict
+    help: str
 
 
-def add_mutation_scale_option(ap: argparse.ArgumentParser) -> None:
-    ap.add_argument(
+READINGS = {
+    # SPEC 3.3 [A]: "fixed" is the default U(-0.1, 0.1) weight step; "mu" is N(0, mu), the step
+    # scaled by the offspring's own mu as [XF] layer_mutate_weights does.
+    "mutation_scale": Reading(
         "--mutation-scale",
-        choices=[*MUTATION_SCALES, "both"],
-        default="fixed",
-        dest="mutation_scale",
-        help="weight-mutation step (SPEC 3.3 [A]): fixed U(-0.1, 0.1) (default), mu: N(0, mu), "
-        "both: run both (configurations '<name>' and '<name>-mu')",
-    )
+        "fixed",
+        {
+            "fixed": ("", {}),
+            "mu": ("-mu", {"mutation_scale": "mu", "mutation_distribution": "normal"}),
+        },
+        "weight-mutation step (SPEC 3.3 [A]): fixed U(-0.1, 0.1) (default), mu: N(0, mu)",
+    ),
+    # SPEC 8.1: eps0 = 0.005 relative to the reward range (eps0_abs = 5, the default) or literal.
+    "eps0": Reading(
+        "--eps0",
+        "relative",
+        {"relative": ("", {}), "literal": ("-eps0lit", {"eps0_relative": False})},
+        "accuracy threshold (SPEC 8.1): relative eps0 = 0.005 x 1000 = 5 (default), "
+        "literal: eps0 = 0.005",
+    ),
+}
+MUTATION_SCALES = READINGS["mutation_scale"].options
 
 
-def mutation_variants(args) -> list[tuple[str, dict]]:
-    """(config-name suffix, XCSFConfig overrides) for each reading --mutation-scale asks for."""
-    keys = list(MUTATION_SCALES) if args.mutation_scale == "both" else [args.mutation_scale]
-    return [MUTATION_SCALES[k] for k in keys]
+def add_reading_options(ap: argparse.ArgumentParser) -> None:
+    """One option per `READINGS` entry, each also taking 'both' (run every option side by side;
+    the configurations of a non-default option get its suffix)."""
+    for dest, r in READINGS.items():
+        suffixes = ", ".join(f"{k}: '<name>{v[0]}'" for k, v in r.options.items())
+        ap.add_argument(
+            r.flag,
+            choices=[*r.options, "both"],
+            default=r.default,
+            dest=dest,
+            help=f"{r.help}; both: run each ({suffixes})",
+        )
+
+
+def reading_variants(args) -> list[tuple[str, dict]]:
+    """(config-name suffix, XCSFConfig overrides) for every combination of the readings the
+    command line asked for, the default combination first."""
+    variants = [("", {})]
+    for dest, r in READINGS.items():
+        chosen = getattr(args, dest, r.default)
+        keys = list(r.options) if chosen == "both" else [chosen]
+        variants = [
+            (suffix + r.options[k][0], {**over, **r.options[k][1]})
+            for suffix, over in variants
+            for k in keys
+        ]
+    return variants
 
 
 def experiment_parser(

@@ -3,6 +3,7 @@
     python -m experiments.grid_nxcsf --quick              # minutes on 2 CPU cores
     python -m experiments.grid_nxcsf --paper --net both   # N = 20000, 20000 trials, 10 seeds
     python -m experiments.grid_nxcsf --quick --mutation-scale both  # both weight-step readings
+    python -m experiments.grid_nxcsf --quick --eps0 both            # both eps0 readings (SPEC 8.1)
 
 Each network kind runs as one batched `jaxlcs.runner.Run` over all seeds. A run checkpoints to
 `<out>/<net>.ckpt` as it goes and resumes from there when restarted; a finished kind is stored in
@@ -15,7 +16,7 @@ from __future__ import annotations
 import sys
 
 from experiments import driver
-from experiments.common import add_mutation_scale_option, experiment_parser, mutation_variants
+from experiments.common import add_reading_options, experiment_parser, reading_variants
 from experiments.driver import per_seed_metrics, save_curves, summarise_config  # noqa: F401
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run  # noqa: F401 - tests build runs of this experiment
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> dict:
         __doc__, "the quick profile", "N=20000, 20000 trials, 10 seeds", population=True
     )
     ap.add_argument("--net", choices=["snn", "mlp", "both"], default="both")
-    add_mutation_scale_option(ap)
+    add_reading_options(ap)
     args = ap.parse_args(argv)
     _, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> dict:
     max_hidden = args.max_hidden or profile["max_hidden"]
     specs = [
         driver.Spec(net + suffix, ENV, make_config(net, n, max_hidden, **overrides))
-        for suffix, overrides in mutation_variants(args)
+        for suffix, overrides in reading_variants(args)
         for net in nets
     ]
     names = sorted(s.name for s in specs)

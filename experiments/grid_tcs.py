@@ -9,8 +9,8 @@ TCS with phi 0.45, rho 0.005, timeout 20 and the Sect. 7 parameters otherwise. S
 counts [M] formations (SPEC 4.10); an optimal probe takes n* moves in ceil(n*/20) = 2 formations
 (SPEC 5.2). The payoff's t_t counts [M] formations by default; `--time-base steps` counts discrete
 steps, `both` runs both (configurations "<net>" and "<net>-steps"); `--mutation-scale mu` adds
-"-mu" (SPEC 3.3 [A], `experiments.common.MUTATION_SCALES`). Results, checkpoints and
-resumption as `experiments.driver`.
+"-mu" (SPEC 3.3 [A]) and `--eps0 literal` "-eps0lit" (SPEC 8.1; `experiments.common.READINGS`).
+Results, checkpoints and resumption as `experiments.driver`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from __future__ import annotations
 import sys
 
 from experiments import driver, grid_nxcsf
-from experiments.common import add_mutation_scale_option, experiment_parser, mutation_variants
+from experiments.common import add_reading_options, experiment_parser, reading_variants
 from jaxlcs.config import XCSFConfig
 
 ENV = "gridworld"
@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument(
         "--time-base", choices=["formations", "steps", "both"], default=DEFAULT_TIME_BASE
     )
-    add_mutation_scale_option(ap)
+    add_reading_options(ap)
     args = ap.parse_args(argv)
     _, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> dict:
     max_hidden = args.max_hidden or profile["max_hidden"]
     specs = [
         driver.Spec(config_name(net, b) + suffix, ENV, make_config(net, n, max_hidden, b, **kw))
-        for suffix, kw in mutation_variants(args)
+        for suffix, kw in reading_variants(args)
         for b in bases
         for net in nets
     ]

@@ -1,5 +1,6 @@
 """The Table 1 script end to end on a tiny profile: files, table, skip-on-rerun, resume."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -96,3 +97,23 @@ def test_finished_result_for_other_env_params_is_rerun_not_reused(tmp_path, caps
     assert "skipping" in run(GridParams(max_steps=40))
     strip_env_params()
     assert "for other settings; rerunning" in run(GridParams(max_steps=40))
+
+
+def test_reading_options_combine_into_named_configurations():
+    """--mutation-scale both --eps0 both: four configurations, each reading's fields set only where
+    its suffix says so, the default combination first under the bare name."""
+    ap = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
+    grid_nxcsf.add_reading_options(ap)
+    args = ap.parse_args(["--mutation-scale", "both", "--eps0", "both"])
+    variants = dict(grid_nxcsf.reading_variants(args))
+    assert list(variants) == ["", "-eps0lit", "-mu", "-mu-eps0lit"]
+    base = grid_nxcsf.make_config("snn", 100, 4)
+    for suffix, overrides in variants.items():
+        config = grid_nxcsf.make_config("snn", 100, 4, **overrides)
+        assert config.eps0_relative == ("eps0lit" not in suffix)
+        assert config.eps0_abs == (0.005 if "eps0lit" in suffix else 5.0)
+        assert config.mutation_scale == ("mu" if "-mu" in suffix else "fixed")
+        changed = {k for k, v in dataclasses.asdict(config).items() if getattr(base, k) != v}
+        assert changed == set(overrides)
+    defaults = ap.parse_args([])
+    assert grid_nxcsf.reading_variants(defaults) == [("", {})]
