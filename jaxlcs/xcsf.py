@@ -451,7 +451,7 @@ class Kernels:
     def start_trial(self, s: SeedState, key: jax.Array, mode: int | jax.Array) -> SeedState:
         """`s` at the start of a fresh trial of `mode`: the env reset (probe start for PROBE),
         no set carried, trial counters at 0, fresh membranes (SPEC 2.7, 4.1). The population, key
-        and GA clock are kept. The step kernel does the same per seed with selects at trial end."""
+        and GA clock are kept. The step kernels end a trial through `_end_trial`, which uses it."""
         mode = jnp.asarray(mode, jnp.int32)
         obs, env_state, opt = self._reset(key, mode)
         c = s.pop.capacity
@@ -498,16 +498,11 @@ class Kernels:
         end_set = jnp.asarray(info.get("bump", False))
         return obs2, env_state2, reward.astype(jnp.float32), done, goal, end_set
 
-    def _next_trial(self, s: SeedState, key: jax.Array, done, obs2, env_state2):
-        """Mode, observation and env state after the step: a fresh trial where `done`."""
-        mode_next = jnp.where(done, self.next_mode(s.mode), s.mode)
-        r_obs, r_state, r_opt = self._reset(key, mode_next)
-        return dict(
-            env_state=jax.tree.map(lambda a, b: jnp.where(done, a, b), r_state, env_state2),
-            obs=jnp.where(done, r_obs, obs2),
-            mode=mode_next,
-            trial_opt=jnp.where(done, r_opt, s.trial_opt),
-        )
+    def _end_trial(self, s: SeedState, done: jax.Array, key: jax.Array) -> SeedState:
+        """`s` (the state after a step) where the trial goes on; where it ended (`done`), the
+        start of the next trial (`start_trial` in the next mode, from `key`)."""
+        fresh = self.start_trial(s, key, self.next_mode(s.mode))
+        return jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, s)
 
     def _reinforce(self, pop, in_set, x, payoff, do, t, explore, key):
         """Update a set if `do`, tick the GA clock, decide the GA (explore only, SPEC 1.12, 1.18)
@@ -562,15 +557,17 @@ class Kernels:
         steps = s.trial_steps + 1
         new = s.replace(
             pop=pop,
+            env_state=env_state2,
+            obs=obs2,
             key=key,
-            trial_steps=jnp.where(done, 0, steps),
-            prev_mask=aset & ~done,
+            trial_steps=steps,
+            prev_mask=aset,
             prev_x=x,
             prev_r=reward,
-            has_prev=~done,
+            has_prev=jnp.asarray(True),
             t=t,
-            **self._next_trial(s, k_reset, done, obs2, env_state2),
         )
+        new = self._end_trial(new, done, k_reset)
         out = StepOut(
             done=done,
             goal=goal,
@@ -652,24 +649,24 @@ class Kernels:
             pop, in_control, set_x, payoff_g, goal & learn, t, explore, k_p2
         )
 
-        # Membranes reset at trial start (SPEC 4.1) and start fresh in newborns.
-        mem = self.refresh_mem(mem, born | done)
-        zero = jnp.asarray(0, jnp.int32)
+        # Newborns start with fresh membranes; at trial end everyone does (SPEC 4.1).
         new = s.replace(
             pop=pop,
+            env_state=env_state2,
+            obs=obs2,
             key=key,
-            trial_steps=jnp.where(done, 0, steps),
+            trial_steps=steps,
             t=t,
-            aset=in_control & ~done,
+            aset=in_control,
             set_x=set_x,
-            chain=~done,
+            chain=jnp.asarray(True),
             action=action,
-            t_i=jnp.where(done, zero, t_i),
-            formations=jnp.where(done, zero, formations),
-            end_set=end_set & ~done,
-            mem=mem,
-            **self._next_trial(s, k_reset, done, obs2, env_state2),
+            t_i=t_i,
+            formations=formations,
+            end_set=end_set,
+            mem=self.refresh_mem(mem, born),
         )
+        new = self._end_trial(new, done, k_reset)
         out = StepOut(
             ga=jnp.stack([ga_drop, ga_goal]),
             parents=jnp.stack([parents_drop, parents_goal]),
