@@ -1,0 +1,198 @@
+"""What a saved population has learned: how general its conditions are and how its values compare
+with the optimum (the diagnostics behind the README's account of the non-TCS plateau).
+
+    python -m experiments.inspect_population results/grid_nxcsf-n1000-mu/snn-mu.final.ckpt
+    python -m experiments.inspect_population <run>.ckpt --states 512 --out report.json
+
+For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.final.ckpt`):
+
+- generality: the share of `--states` start states (the env's own random starts) on which each
+  classifier matches, every network evaluated from fresh membranes as when an [M] forms at trial
+  start (SPEC 2.7); quantiles over the macroclassifiers, and how much of the population's
+  numerosity and fitness sits in classifiers matching at least 90% of the states;
+- one-action classifiers: the share that advocate the same action wherever they match;
+- one greedy trial from the probe start (else an exploit start) on a copy of the seed's state: its
+  length, whether it reached the goal, and, where the env knows its optimum (`optimal_steps`,
+  the grids) and the run is not TCS, max PA against the optimal value V* = r * gamma^(n* - 1)
+  along the way (NaN otherwise: the TCS payoff discounts by eq. 7); and the gap
+  between the best and the second-best action's PA. PA is computed as the XCS loop forms it
+  (fitness-weighted over the matching classifiers, fresh membranes); under TCS the set in control
+  picks the action, so the PA figures describe the population, not that choice.
+
+Prints a table and writes the figures as JSON (default: beside the checkpoint).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from experiments.common import format_table, write_json
+from jaxlcs import xcsf
+from jaxlcs.runner import Run
+
+BROAD = 0.9  # a classifier matching at least this share of the sampled states counts as broad
+
+
+def sample_states(run: Run, n_states: int, key: int = 0) -> jax.Array:
+    """Observations of `n_states` random trial starts of the run's env, [K, I]."""
+    k = run.kernels
+    keys = jax.random.split(jax.random.PRNGKey(key), n_states)
+    obs, _ = jax.vmap(lambda kk: k.env.reset(kk, k.env_params))(keys)
+    return obs
+
+
+def _match_all(run: Run, pop, states: jax.Array) -> tuple[np.ndarray, np.ndarray]:
+    k = run.kernels
+
+    def one(x):
+        return xcsf.match_and_act(pop.net, pop.alive, x, k.table, run.config)
+
+    match, act = jax.lax.map(one, states)
+    return np.asarray(match), np.asarray(act)
+
+
+def match_profile(run: Run, seed_index: int, states: jax.Array) -> dict:
+    """Generality and action consistency of one seed's live classifiers on `states` [K, I]."""
+    pop = jax.tree.map(lambda a: a[seed_index], run.state.pop)
+    match, act = _match_all(run, pop, states)
+    alive = np.asarray(pop.alive)
+    match, act = match[:, alive], act[:, alive]
+    num = np.asarray(pop.num)[alive]
+    fitness = np.asarray(pop.fitness)[alive]
+    generality = match.mean(axis=0)
+    n_actions = run.kernels.n_actions
+    counts = np.stack([(match & (act == a)).sum(axis=0) for a in range(n_actions)])
+    matched = match.sum(axis=0)
+    one_action = (matched > 0) & (counts.max(axis=0) == matched)
+    broad = generality >= BROAD
+    return {
+        "macroclassifiers": int(alive.sum()),
+        "microclassifiers": int(num.sum()),
+        "generality": generality,
+        "generality_quantiles": {
+            str(q): float(np.quantile(generality, q)) for q in (0.1, 0.25, 0.5, 0.75, 0.9)
+        },
+        "broad_share": float(broad.mean()),
+        "broad_numerosity_share": float(num[broad].sum() / max(num.sum(), 1)),
+        "broad_fitness_share": float(fitness[broad].sum() / max(fitness.sum(), 1e-30)),
+        "never_matching_share": float((matched == 0).mean()),
+        "one_action_share": float(one_action[matched > 0].mean()) if np.any(matched) else 0.0,
+        "match_set_size": float(match.sum(axis=1).mean()),
+    }
+
+
+def greedy_values(run: Run, seed_index: int = 0, key: int = 0) -> dict:
+    """One greedy trial (probe start if the run has probes, else exploit) of a copy of a seed's
+    state: per step the observation, max PA, the PA gap between the two best actions and, where
+    the env has `optimal_steps` (and the run is not TCS), V* = r * gamma^(n* - 1) at the true
+    position."""
+    k, cfg = run.kernels, run.config
+    s = jax.tree.map(lambda a: a[seed_index], run.state)
+    mode = xcsf.PROBE if k.probes else xcsf.EXPLOIT
+    s = k.start_trial(s, jax.random.PRNGKey(key), mode)
+    # V* is the XCS loop's discounted value; the TCS payoff (eq. 7) discounts otherwise.
+    has_opt = hasattr(k.env, "optimal_steps") and not cfg.tcs
+    reward = float(getattr(k.env_params, "reward", 1000.0))
+
+    @jax.jit
+    def look(s):
+        pop = s.pop
+        match, act = xcsf.match_and_act(pop.net, pop.alive, s.obs, k.table, cfg)
+        p = xcsf.predict(pop.pred_w, s.obs, cfg.x0)
+        pa, present = xcsf.prediction_array(p, pop.fitness, match, act, k.n_actions)
+        ranked = jnp.sort(jnp.where(present, pa, -jnp.inf))[::-1]
+        gap = jnp.where(jnp.sum(present) > 1, ranked[0] - ranked[1], jnp.nan)
+        n_opt = k.env.optimal_steps(s.env_state.pos, k.env_params) if has_opt else -1
+        return ranked[0], gap, n_opt
+
+    step = jax.jit(k.step)
+    rows, goal = [], False
+    for _ in range(int(k.env_params.max_steps)):
+        max_pa, gap, n_opt = look(s)
+        obs = np.asarray(s.obs).tolist()
+        s, out = step(s)
+        v_star = reward * cfg.gamma ** (int(n_opt) - 1) if has_opt else float("nan")
+        rows.append((obs, float(max_pa), float(gap), v_star))
+        if bool(out.done):
+            goal = bool(out.goal)
+            break
+    max_pa = np.array([r[1] for r in rows])
+    v_star = np.array([r[3] for r in rows])
+    return {
+        "mode": "probe" if mode == xcsf.PROBE else "exploit",
+        "steps": len(rows),
+        "goal": goal,
+        "observations": [r[0] for r in rows],
+        "max_pa": max_pa,
+        "pa_gap": np.array([r[2] for r in rows]),
+        "v_star": v_star,
+        "pa_over_v_star": float(np.mean(max_pa / v_star)) if has_opt else float("nan"),
+    }
+
+
+def inspect(run: Run, n_states: int = 256) -> list[dict]:
+    """`match_profile` and `greedy_values` of every seed of a run."""
+    states = sample_states(run, n_states)
+    out = []
+    for i, seed in enumerate(run.seeds):
+        trial = greedy_values(run, i)
+        out.append({"seed": seed, **match_profile(run, i, states), "greedy_trial": trial})
+    return out
+
+
+def _row(r: dict) -> list[str]:
+    t = r["greedy_trial"]
+    q = r["generality_quantiles"]
+    return [
+        str(r["seed"]),
+        str(r["macroclassifiers"]),
+        f"{q['0.25']:.2f} / {q['0.5']:.2f} / {q['0.75']:.2f}",
+        f"{100 * r['broad_share']:.0f}% ({100 * r['broad_numerosity_share']:.0f}%, "
+        f"{100 * r['broad_fitness_share']:.0f}%)",
+        f"{100 * r['one_action_share']:.0f}%",
+        f"{r['match_set_size']:.0f}",
+        f"{t['steps']} ({'goal' if t['goal'] else 'cap'})",
+        f"{t['pa_over_v_star']:.2f}",
+        f"{np.nanmedian(t['pa_gap']):.1f}",
+    ]
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("checkpoint", type=Path, help="a Run checkpoint (.ckpt)")
+    ap.add_argument("--states", type=int, default=256, help="random start states to match on")
+    ap.add_argument("--out", type=Path, help="JSON report (default: <checkpoint>.inspect.json)")
+    args = ap.parse_args(argv)
+    if args.states < 1:
+        raise ValueError(f"--states must be >= 1, got {args.states}")
+    if not args.checkpoint.is_file():
+        raise ValueError(f"checkpoint {args.checkpoint} does not exist")
+    run = Run.load(args.checkpoint)
+    report = inspect(run, args.states)
+    header = [
+        "seed",
+        "macro",
+        "generality q25/50/75",
+        f"broad >= {BROAD:.0%} (num, F)",
+        "one-action",
+        "|[M]|",
+        "greedy trial",
+        "max PA / V*",
+        "PA gap",
+    ]
+    print(f"{args.checkpoint}: {run.env_name}, {run.config.net}, N = {run.config.N}")
+    print(format_table(header, [_row(r) for r in report]))
+    out = args.out or args.checkpoint.with_suffix(".inspect.json")
+    write_json(out, {"checkpoint": str(args.checkpoint), "n_states": args.states, "seeds": report})
+    print(f"report: {out}")
+    return report
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

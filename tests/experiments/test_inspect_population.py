@@ -1,0 +1,61 @@
+"""The population diagnostics on a tiny grid run: figures in range and V* from SPEC 5.2."""
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from envs.gridworld import GridParams
+from experiments import inspect_population
+from jaxlcs import xcsf
+from jaxlcs.config import XCSFConfig
+from jaxlcs.runner import Run
+
+
+@pytest.fixture(scope="module")
+def ckpt(tmp_path_factory):
+    config = XCSFConfig(net="mlp", N=60, max_hidden=4)
+    params = GridParams(max_steps=30)  # a short greedy trial
+    run = Run("gridworld", config, seeds=[3], n_trials=2, env_params=params)
+    run.run(progress=False)
+    path = tmp_path_factory.mktemp("inspect") / "mlp.final.ckpt"
+    run.save(path)
+    return path
+
+
+def test_report_figures_are_in_range_and_v_star_starts_at_the_probe_optimum(ckpt, capsys):
+    (seed,) = inspect_population.main([str(ckpt), "--states", "16"])
+    assert "max PA / V*" in capsys.readouterr().out
+    stored = json.loads(ckpt.with_suffix(".inspect.json").read_text())["seeds"][0]
+    assert stored["seed"] == 3 and stored["macroclassifiers"] == seed["macroclassifiers"]
+    g = seed["generality"]
+    assert g.shape == (seed["macroclassifiers"],) and np.all((g >= 0) & (g <= 1))
+    q = [seed["generality_quantiles"][k] for k in ("0.1", "0.25", "0.5", "0.75", "0.9")]
+    assert q == sorted(q)
+    assert seed["broad_share"] == pytest.approx(np.mean(g >= inspect_population.BROAD))
+    trial = seed["greedy_trial"]
+    assert trial["mode"] == "probe" and len(trial["observations"]) == trial["steps"]
+    # The probe starts 28 or 29 moves from the goal (SPEC 5.2), so V* = 1000 * 0.95^(n* - 1).
+    assert min(abs(trial["v_star"][0] - 1000 * 0.95**n) for n in (27, 28)) < 1e-6 * 1000
+
+
+def test_generality_agrees_with_matching_each_state_alone(ckpt):
+    run = Run.load(ckpt)
+    states = inspect_population.sample_states(run, 8)
+    profile = inspect_population.match_profile(run, 0, states)
+    one = jax.tree.map(lambda a: a[0], run.state.pop)
+    alive = np.asarray(one.alive)
+    k = run.kernels
+    by_state = [
+        np.asarray(xcsf.match_and_act(one.net, one.alive, x, k.table, run.config)[0])[alive]
+        for x in states
+    ]
+    np.testing.assert_allclose(profile["generality"], np.mean(by_state, axis=0))
+
+
+def test_bad_arguments_raise(tmp_path, ckpt):
+    with pytest.raises(ValueError, match="--states"):
+        inspect_population.main([str(ckpt), "--states", "0"])
+    with pytest.raises(ValueError, match="does not exist"):
+        inspect_population.main([str(tmp_path / "none.ckpt")])
