@@ -3,6 +3,7 @@ with the optimum (the diagnostics behind the README's account of the non-TCS pla
 
     python -m experiments.inspect_population results/grid_nxcsf-n1000-mu/snn-mu.final.ckpt
     python -m experiments.inspect_population <run>.ckpt --states 512 --out report.json
+    python -m experiments.inspect_population --random mlp   # the covering distribution instead
 
 For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.final.ckpt`):
 
@@ -19,6 +20,11 @@ For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.f
   (fitness-weighted over the matching classifiers, fresh membranes); under TCS the set in control
   picks the action, so the PA figures describe the population, not that choice.
 
+`--random NET` profiles `--n-random` fresh random networks of NET (SPEC 2.8's covering
+distribution, one hidden neuron unless `--hidden`) on the grid's states instead: how many match
+everywhere, nowhere, or on 10-90% of the states, and the share of networks matching everywhere
+among those covering keeps at a random state (it keeps one with probability = its generality).
+
 Prints a table and writes the figures as JSON (default: beside the checkpoint).
 """
 
@@ -32,8 +38,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import envs
 from experiments.common import format_table, write_json
 from jaxlcs import xcsf
+from jaxlcs.config import XCSFConfig
+from jaxlcs.population import random_networks
 from jaxlcs.runner import Run
 
 BROAD = 0.9  # a classifier matching at least this share of the sampled states counts as broad
@@ -41,26 +50,50 @@ BROAD = 0.9  # a classifier matching at least this share of the sampled states c
 
 def sample_states(run: Run, n_states: int, key: int = 0) -> jax.Array:
     """Observations of `n_states` random trial starts of the run's env, [K, I]."""
-    k = run.kernels
+    return _starts(run.kernels.env, run.kernels.env_params, n_states, key)
+
+
+def _starts(env, params, n_states: int, key: int) -> jax.Array:
     keys = jax.random.split(jax.random.PRNGKey(key), n_states)
-    obs, _ = jax.vmap(lambda kk: k.env.reset(kk, k.env_params))(keys)
+    obs, _ = jax.vmap(lambda kk: env.reset(kk, params))(keys)
     return obs
 
 
-def _match_all(run: Run, pop, states: jax.Array) -> tuple[np.ndarray, np.ndarray]:
-    k = run.kernels
-
+def _match_all(net, alive, states, table, config) -> tuple[np.ndarray, np.ndarray]:
     def one(x):
-        return xcsf.match_and_act(pop.net, pop.alive, x, k.table, run.config)
+        return xcsf.match_and_act(net, alive, x, table, config)
 
     match, act = jax.lax.map(one, states)
     return np.asarray(match), np.asarray(act)
 
 
+def random_profile(
+    net: str, n: int = 4000, n_hidden: int = 1, n_states: int = 256, env_name: str = "gridworld"
+) -> dict:
+    """How often fresh random networks (SPEC 2.8) match everywhere, nowhere or in between on
+    `n_states` random starts of `env_name`."""
+    env, params = envs.make(env_name)
+    config = XCSFConfig(net=net, max_hidden=max(n_hidden, 1))
+    nets, _ = random_networks(jax.random.PRNGKey(1), n, config, env.obs_size, n_hidden=n_hidden)
+    states = _starts(env, params, n_states, 0)
+    match, _ = _match_all(nets, jnp.ones(n, bool), states, xcsf.decode_table(env_name), config)
+    g = match.mean(axis=0)
+    return {
+        "net": net,
+        "n_networks": n,
+        "n_hidden": n_hidden,
+        "everywhere": float(np.mean(g == 1)),
+        "nowhere": float(np.mean(g == 0)),
+        "specific": float(np.mean((g > 0.1) & (g < 0.9))),
+        # Covering at a random state keeps a network with probability equal to its generality.
+        "everywhere_among_covered": float(np.sum(g == 1) / max(np.sum(g), 1e-30)),
+    }
+
+
 def match_profile(run: Run, seed_index: int, states: jax.Array) -> dict:
     """Generality and action consistency of one seed's live classifiers on `states` [K, I]."""
     pop = jax.tree.map(lambda a: a[seed_index], run.state.pop)
-    match, act = _match_all(run, pop, states)
+    match, act = _match_all(pop.net, pop.alive, states, run.kernels.table, run.config)
     alive = np.asarray(pop.alive)
     match, act = match[:, alive], act[:, alive]
     num = np.asarray(pop.num)[alive]
@@ -163,16 +196,32 @@ def _row(r: dict) -> list[str]:
     ]
 
 
-def main(argv: list[str] | None = None) -> list[dict]:
+def main(argv: list[str] | None = None) -> list[dict] | dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("checkpoint", type=Path, help="a Run checkpoint (.ckpt)")
+    ap.add_argument("checkpoint", type=Path, nargs="?", help="a Run checkpoint (.ckpt)")
+    ap.add_argument("--random", choices=["mlp", "snn"], help="profile random networks instead")
+    ap.add_argument("--n-random", type=int, default=4000, help="random networks (--random)")
+    ap.add_argument("--hidden", type=int, default=1, help="their hidden neurons (--random)")
     ap.add_argument("--states", type=int, default=256, help="random start states to match on")
     ap.add_argument("--out", type=Path, help="JSON report (default: <checkpoint>.inspect.json)")
     args = ap.parse_args(argv)
     if args.states < 1:
         raise ValueError(f"--states must be >= 1, got {args.states}")
-    if not args.checkpoint.is_file():
-        raise ValueError(f"checkpoint {args.checkpoint} does not exist")
+    if args.random:
+        if args.n_random < 1 or args.hidden < 1:
+            raise ValueError("--n-random and --hidden must be >= 1")
+        prof = random_profile(args.random, args.n_random, args.hidden, args.states)
+        print(
+            format_table(
+                list(prof),
+                [[f"{v:.3f}" if isinstance(v, float) else str(v) for v in prof.values()]],
+            )
+        )
+        if args.out:
+            write_json(args.out, prof)
+        return prof
+    if args.checkpoint is None or not args.checkpoint.is_file():
+        raise ValueError(f"checkpoint {args.checkpoint} does not exist (or pass --random NET)")
     run = Run.load(args.checkpoint)
     report = inspect(run, args.states)
     header = [

@@ -59,3 +59,12 @@ def test_bad_arguments_raise(tmp_path, ckpt):
         inspect_population.main([str(ckpt), "--states", "0"])
     with pytest.raises(ValueError, match="does not exist"):
         inspect_population.main([str(tmp_path / "none.ckpt")])
+
+
+def test_random_profile_shares_and_covering_favours_general_networks():
+    prof = inspect_population.main(["--random", "snn", "--n-random", "300", "--states", "16"])
+    shares = [prof[k] for k in ("everywhere", "nowhere", "specific")]
+    assert all(0 <= v <= 1 for v in shares) and sum(shares) <= 1 + 1e-9
+    # Covering keeps a network with probability = its generality, so it over-samples the
+    # networks that match everywhere.
+    assert prof["everywhere_among_covered"] >= prof["everywhere"]
