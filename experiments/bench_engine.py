@@ -157,15 +157,16 @@ def prefill(run: Run, key: jax.Array) -> None:
 class EngineCase:
     """Host side: one `Run` (S seeds of one config) stepped in timed blocks."""
 
-    def __init__(self, net: str, n: int, n_seeds: int) -> None:
-        self.net, self.n, self.n_seeds = net, n, n_seeds
-        self.name = f"jaxlcs {net} N={n} S={n_seeds}"
+    def __init__(self, net: str, n: int, n_seeds: int, devices: int = 1) -> None:
+        self.net, self.n, self.n_seeds, self.devices = net, n, n_seeds, devices
+        self.name = f"jaxlcs {net} N={n} S={n_seeds}" + (f" on {devices} devices" * (devices > 1))
         self.run = Run(
             ENV,
             engine_config(net, n),
             seeds=list(range(n_seeds)),
             n_trials=2**40,  # never finishes: a finished seed would stop running its GA
             probes=False,
+            devices=devices,
         )
         prefill(self.run, jax.random.PRNGKey(12345))
         self.timers = {name: _Timed(getattr(self.run, name)) for name in TIMED}

@@ -63,16 +63,52 @@ class _Compiled:
 _COMPILED: dict = {}
 
 
-def _compiled(env_name: str, config: XCSFConfig, probes: bool, params) -> _Compiled:
+def _compiled(
+    env_name: str, config: XCSFConfig, probes: bool, params, n_devices: int = 1
+) -> _Compiled:
     """The jitted, seed-vmapped functions of one experiment, shared by every `Run` of it (so tests
     and resumed runs compile once per process)."""
-    cache_key = (env_name, config, probes, repr(params))
+    cache_key = (env_name, config, probes, repr(params), n_devices)
     if cache_key not in _COMPILED:
-        _COMPILED[cache_key] = _build(env_name, config, probes, params)
+        _COMPILED[cache_key] = _build(env_name, config, probes, params, n_devices)
     return _COMPILED[cache_key]
 
 
-def _build(env_name: str, config: XCSFConfig, probes: bool, params) -> _Compiled:
+def device_count(n_seeds: int, devices: int | None = None) -> int:
+    """How many devices S seeds are split over: `devices` if given (it must divide S and be
+    available), else the largest count of the available devices that divides S."""
+    available = jax.local_device_count()
+    if devices is None:
+        return max(d for d in range(1, available + 1) if n_seeds % d == 0)
+    if not isinstance(devices, int) or not 1 <= devices <= available:
+        raise ValueError(
+            f"devices must be an integer in [1, {available}] (the available devices; for more "
+            f"CPU devices set JAX_NUM_CPU_DEVICES before starting), got {devices!r}"
+        )
+    if n_seeds % devices:
+        raise ValueError(f"devices ({devices}) must divide the number of seeds ({n_seeds})")
+    return devices
+
+
+def _per_seed(n_devices: int):
+    """`jit(f)` for a seed-vmapped f; with several devices, each runs f on its share of the seeds
+    (`shard_map` over the leading seed axis of every argument and result)."""
+    if n_devices == 1:
+        return lambda f, **kw: jax.jit(f, **kw)
+    mesh = jax.sharding.Mesh(np.array(jax.devices()[:n_devices]), ("seed",))
+    spec = jax.sharding.PartitionSpec("seed")
+
+    def wrap(f, **kw):
+        return jax.jit(
+            jax.shard_map(f, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False), **kw
+        )
+
+    return wrap
+
+
+def _build(
+    env_name: str, config: XCSFConfig, probes: bool, params, n_devices: int = 1
+) -> _Compiled:
     env, _ = envs.make(env_name)
     k = xcsf.Kernels(env, params, env_name, config, probes)
 
@@ -106,13 +142,14 @@ def _build(env_name: str, config: XCSFConfig, probes: bool, params) -> _Compiled
         )
         return k.forget_born(s.replace(pop=pop), born)
 
+    jit = _per_seed(n_devices)
     return _Compiled(
         kernels=k,
-        init=jax.jit(jax.vmap(init_one)),
-        step=jax.jit(jax.vmap(k.step), donate_argnums=0),
-        gather=jax.jit(jax.vmap(gather_one)),
-        insert=jax.jit(jax.vmap(insert_one), donate_argnums=0),
-        stats=jax.jit(jax.vmap(lambda p: population_stats(p, config.net, k.n_inputs))),
+        init=jit(jax.vmap(init_one)),
+        step=jit(jax.vmap(k.step), donate_argnums=0),
+        gather=jit(jax.vmap(gather_one)),
+        insert=jit(jax.vmap(insert_one), donate_argnums=0),
+        stats=jit(jax.vmap(lambda p: population_stats(p, config.net, k.n_inputs))),
     )
 
 
@@ -124,6 +161,10 @@ class Run:
     Curves of the population's structure are recorded every `record_every` explore + exploit trials
     and after the last one (so `final` is the final population's even when n_trials is not a
     multiple).
+
+    With several devices (on CPU: `JAX_NUM_CPU_DEVICES=2` in the environment, one per core), the
+    seeds are split over them (`devices`: how many; default the most that divides S), each
+    running its share of the kernels; a seed's results do not depend on the split.
     """
 
     def __init__(
@@ -135,6 +176,7 @@ class Run:
         record_every: int = 50,
         probes: bool = True,
         env_params=None,
+        devices: int | None = None,
     ):
         if not isinstance(config, XCSFConfig):
             raise ValueError(f"config must be an XCSFConfig, got {type(config).__name__}")
@@ -155,7 +197,8 @@ class Run:
         self.seeds = [int(s) for s in seeds]
         self.n_trials = n_trials
         self.record_every = record_every
-        fns = _compiled(env_name, config, probes, params)
+        self.devices = device_count(len(seeds), devices)
+        fns = _compiled(env_name, config, probes, params, self.devices)
         self.kernels = fns.kernels
         self._init, self._step, self._gather, self._insert, self._stats = (
             fns.init,

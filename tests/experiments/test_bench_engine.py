@@ -65,3 +65,16 @@ def test_tiny_profile_runs_and_writes_json(tmp_path, capsys):
     assert saved["rollout"][0]["N"] == 64
     assert {t["target"] for t in saved["targets"]} and saved["load_average_per_round"]
     assert "target" in capsys.readouterr().out
+
+
+def test_bench_devices_rejects_bad_cases_before_starting_jax():
+    from experiments import bench_devices
+
+    with pytest.raises(ValueError, match="--devices"):
+        bench_devices._parse(["--devices", "1"])
+    with pytest.raises(ValueError, match="net:N:S"):
+        bench_devices._parse(["--devices", "2", "--cases", "lif:2000:4"])
+    with pytest.raises(ValueError, match="multiple of --devices"):
+        bench_devices._parse(["--devices", "2", "--cases", "snn:2000:3"])
+    args = bench_devices._parse(["--devices", "2", "--cases", "mlp:200:4"])
+    assert args.cases == [("mlp", 200, 4)]

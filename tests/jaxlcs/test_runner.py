@@ -1,5 +1,10 @@
 """The batched run: reproducibility, batching, checkpoints, compilation, invariants, learning."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -8,7 +13,7 @@ from envs import GridParams
 from jaxlcs import tcs
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import legal_links, live_links
-from jaxlcs.runner import Run
+from jaxlcs.runner import Run, device_count
 from tests.jaxlcs.baselines_env import random_policy_steps
 
 SMALL = {"N": 60, "max_hidden": 4, "cover_batch": 64}
@@ -161,6 +166,55 @@ def test_bad_arguments_raise_value_error():
         Run("no-such-env", cfg, seeds=[0], n_trials=4)
     with pytest.raises(ValueError, match="config"):
         Run("gridworld", {"N": 10}, seeds=[0], n_trials=4)
+    too_many = jax.local_device_count() + 1
+    with pytest.raises(ValueError, match="devices must be an integer"):
+        Run("gridworld", cfg, seeds=list(range(too_many)), n_trials=4, devices=too_many)
+
+
+def test_device_count_divides_the_seeds():
+    assert device_count(1) == 1
+    assert device_count(6, 1) == 1
+    if jax.local_device_count() >= 2:
+        assert device_count(6) in (2, 3, 6) and device_count(5) in (1, 5)
+        with pytest.raises(ValueError, match="divide"):
+            device_count(3, 2)
+
+
+_SPLIT_CHECK = """
+import jax, numpy as np
+from jaxlcs.config import XCSFConfig
+from jaxlcs.runner import Run, device_count
+from envs import GridParams
+assert jax.local_device_count() == 2
+for tcs in (False, True):
+    cfg = XCSFConfig(net="snn", N=60, max_hidden=4, cover_batch=64, tcs=tcs,
+                     theta_ga=5.0 if tcs else 50.0)  # as test_seed_alone_equals_seed_in_batch
+    runs = [Run("gridworld", cfg, seeds=[3, 7], n_trials=6, env_params=GridParams(max_steps=40),
+                devices=d) for d in (1, 2)]
+    for r in runs:
+        r.run(progress=False)
+    assert "seed" in str(runs[1].state.pop.alive.sharding)
+    for c1, c2 in zip(runs[0].curves, runs[1].curves, strict=True):
+        for k in c1:
+            assert np.array_equal(c1[k], c2[k], equal_nan=True), k
+    assert runs[0].counters["ga_events"].sum() > 0
+    for k in runs[0].counters:
+        assert np.array_equal(runs[0].counters[k], runs[1].counters[k])
+    a, b = (jax.tree.leaves(jax.device_get(r.state)) for r in runs)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+print("split ok")
+"""
+
+
+def test_seeds_split_over_two_cpu_devices_give_the_one_device_results():
+    """Run(devices=2) in a process with two CPU devices: curves, counters and every state array
+    equal the one-device run's, bit for bit (XCS and TCS)."""
+    env = {**os.environ, "JAX_NUM_CPU_DEVICES": "2"}
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run(
+        [sys.executable, "-c", _SPLIT_CHECK], env=env, cwd=root, capture_output=True, text=True
+    )
+    assert out.returncode == 0 and "split ok" in out.stdout, out.stderr[-3000:]
 
 
 def _random_policy_mean_steps(n_starts: int = 2000) -> float:
