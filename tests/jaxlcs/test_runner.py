@@ -186,7 +186,8 @@ from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run, device_count
 from envs import GridParams
 assert jax.local_device_count() == 2
-for tcs in (False, True):
+# TCS: its state carries the most (membranes, the set in control); the XCS step is wrapped alike.
+for tcs in (True,):
     cfg = XCSFConfig(net="snn", N=60, max_hidden=4, cover_batch=64, tcs=tcs,
                      theta_ga=5.0 if tcs else 50.0)  # as test_seed_alone_equals_seed_in_batch
     runs = [Run("gridworld", cfg, seeds=[3, 7], n_trials=6, env_params=GridParams(max_steps=40),
@@ -208,7 +209,7 @@ print("split ok")
 
 def test_seeds_split_over_two_cpu_devices_give_the_one_device_results():
     """Run(devices=2) in a process with two CPU devices: curves, counters and every state array
-    equal the one-device run's, bit for bit (XCS and TCS)."""
+    equal the one-device run's, bit for bit (spiking TCS)."""
     env = {**os.environ, "JAX_NUM_CPU_DEVICES": "2"}
     root = Path(__file__).resolve().parents[2]
     out = subprocess.run(

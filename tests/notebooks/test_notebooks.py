@@ -22,6 +22,7 @@ from nbclient import NotebookClient
 from nbclient.exceptions import CellExecutionError
 from nbformat.v4 import new_code_cell
 
+import envs
 from experiments import grid_nxcsf, grid_qlearning
 from experiments.common import write_json
 from jaxlcs.baselines import qlearning
@@ -70,8 +71,10 @@ def fake_run_results(net: str, tcs: bool, rng: np.random.Generator) -> dict:
             }
         )
     config = dataclasses.asdict(XCSFConfig(net="mlp" if net == "mlp" else "snn", tcs=tcs))
-    return {"env": "gridworld", "config": config, "n_trials": 2 * EXPLOIT, "probes": True,
-            "record_every": 50, "wall_time": 1.0, "steps_taken": 100, "seeds": seeds}  # fmt: skip
+    env_params = dataclasses.asdict(envs.make("gridworld")[1])
+    return {"env": "gridworld", "env_params": env_params, "config": config,
+            "n_trials": 2 * EXPLOIT, "probes": True, "record_every": 50, "wall_time": 1.0,
+            "steps_taken": 100, "seeds": seeds}  # fmt: skip
 
 
 def write_nxcsf_format(folder: Path, name: str, configs, tcs: bool) -> None:
