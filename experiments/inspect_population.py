@@ -31,6 +31,7 @@ Prints a table and writes the figures as JSON (default: beside the checkpoint).
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 from pathlib import Path
 
@@ -120,41 +121,42 @@ def match_profile(run: Run, seed_index: int, states: jax.Array) -> dict:
     }
 
 
-def greedy_values(run: Run, seed_index: int = 0, key: int = 0) -> dict:
-    """One greedy trial (probe start if the run has probes, else exploit) of a copy of a seed's
-    state: per step the observation, max PA, the PA gap between the two best actions and, where
-    the env has `optimal_steps` (and the run is not TCS), V* = r * gamma^(n* - 1) at the true
-    position."""
-    k, cfg = run.kernels, run.config
-    s = jax.tree.map(lambda a: a[seed_index], run.state)
-    mode = xcsf.PROBE if k.probes else xcsf.EXPLOIT
-    s = k.start_trial(s, jax.random.PRNGKey(key), mode)
-    # V* is the XCS loop's discounted value; the TCS payoff (eq. 7) discounts otherwise.
-    has_opt = hasattr(k.env, "optimal_steps") and not cfg.tcs
-    reward = float(getattr(k.env_params, "reward", 1000.0))
+@functools.cache
+def _look(k: xcsf.Kernels, has_opt: bool):
+    """Jitted, for one seed's state: max PA as the XCS loop forms it, the gap to the second-best
+    action's PA, and the optimal moves n* from the true position (-1 without `has_opt`)."""
 
     @jax.jit
     def look(s):
         pop = s.pop
-        match, act = xcsf.match_and_act(pop.net, pop.alive, s.obs, k.table, cfg)
-        p = xcsf.predict(pop.pred_w, s.obs, cfg.x0)
+        match, act = xcsf.match_and_act(pop.net, pop.alive, s.obs, k.table, k.config)
+        p = xcsf.predict(pop.pred_w, s.obs, k.config.x0)
         pa, present = xcsf.prediction_array(p, pop.fitness, match, act, k.n_actions)
         ranked = jnp.sort(jnp.where(present, pa, -jnp.inf))[::-1]
         gap = jnp.where(jnp.sum(present) > 1, ranked[0] - ranked[1], jnp.nan)
         n_opt = k.env.optimal_steps(s.env_state.pos, k.env_params) if has_opt else -1
         return ranked[0], gap, n_opt
 
-    step = jax.jit(k.step)
+    return look
+
+
+def greedy_values(run: Run, seed_index: int = 0, key: int = 0) -> dict:
+    """One greedy trial (probe start if the run has probes, else exploit) of a copy of a seed's
+    state: per step the observation, max PA, the PA gap between the two best actions and, where
+    the env has `optimal_steps` (and the run is not TCS), V* = r * gamma^(n* - 1) at the true
+    position."""
+    k, cfg = run.kernels, run.config
+    mode = xcsf.PROBE if k.probes else xcsf.EXPLOIT
+    # V* is the XCS loop's discounted value; the TCS payoff (eq. 7) discounts otherwise.
+    has_opt = hasattr(k.env, "optimal_steps") and not cfg.tcs
+    reward = float(getattr(k.env_params, "reward", 1000.0))
+    look = _look(k, has_opt)
     rows, goal = [], False
-    for _ in range(int(k.env_params.max_steps)):
+    for s, out in run.play_trial(seed_index, key, mode):
         max_pa, gap, n_opt = look(s)
-        obs = np.asarray(s.obs).tolist()
-        s, out = step(s)
         v_star = reward * cfg.gamma ** (int(n_opt) - 1) if has_opt else float("nan")
-        rows.append((obs, float(max_pa), float(gap), v_star))
-        if bool(out.done):
-            goal = bool(out.goal)
-            break
+        rows.append((np.asarray(s.obs).tolist(), float(max_pa), float(gap), v_star))
+        goal = bool(out.goal)
     max_pa = np.array([r[1] for r in rows])
     v_star = np.array([r[3] for r in rows])
     return {

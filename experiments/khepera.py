@@ -20,13 +20,11 @@ from __future__ import annotations
 
 import sys
 
-import jax
 import numpy as np
 
 from envs.khepera import KheperaParams, plot_arena
 from experiments import driver
 from experiments.common import experiment_parser, write_json
-from jaxlcs import xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
 
@@ -90,22 +88,11 @@ def switch_shares(counters: dict) -> dict:
 
 
 def greedy_trajectory(run: Run, seed_index: int = 0, key: int = 0) -> np.ndarray:
-    """(x, y) of the robot over one exploit trial of a seed's current population, [T, 2].
-
-    A copy of the seed's state runs the TCS step (exploit: greedy actions; its updates are
-    discarded with the copy) from a fresh start until the trial ends.
-    """
-    k = run.kernels
-    s = jax.tree.map(lambda a: a[seed_index], run.state)
-    s = k.start_trial(s, jax.random.PRNGKey(key), xcsf.EXPLOIT)
-    step = jax.jit(k.step)
-    xy = [np.asarray(s.env_state.data.qpos[:2])]
-    for _ in range(run.env_params.max_steps):
-        s, out = step(s)
-        if bool(out.done):
-            break
-        xy.append(np.asarray(s.env_state.data.qpos[:2]))
-    return np.stack(xy)
+    """(x, y) of the robot over one exploit trial of a seed's current population, [T, 2]
+    (`Run.play_trial`: greedy actions on a copy of the seed's state, from a fresh start)."""
+    return np.stack(
+        [np.asarray(s.env_state.data.qpos[:2]) for s, _ in run.play_trial(seed_index, key)]
+    )
 
 
 def main(argv: list[str] | None = None) -> dict:

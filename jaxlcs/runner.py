@@ -58,6 +58,7 @@ class _Compiled:
     gather: object
     insert: object
     stats: object
+    step_one: object  # one seed's step, unbatched (`Run.play_trial`)
 
 
 _COMPILED: dict = {}
@@ -150,6 +151,7 @@ def _build(
         gather=jit(jax.vmap(gather_one)),
         insert=jit(jax.vmap(insert_one), donate_argnums=0),
         stats=jit(jax.vmap(lambda p: population_stats(p, config.net, k.n_inputs))),
+        step_one=jax.jit(k.step),
     )
 
 
@@ -207,6 +209,7 @@ class Run:
             fns.insert,
             fns.stats,
         )
+        self._step_one = fns.step_one
         self.probes = self.kernels.probes
         self.n_inputs = env.obs_size
         self.total_trials = n_trials + (n_trials // 2 if self.probes else 0)
@@ -378,6 +381,19 @@ class Run:
         if checkpoint is not None:
             self.save(checkpoint)
         return self.results()
+
+    def play_trial(self, seed_index: int = 0, key: int = 0, mode: int = xcsf.EXPLOIT):
+        """One trial of `mode` (exploit: greedy actions; PROBE from the probe start) on a copy of a
+        seed's state, whose updates are discarded with the copy. Yields (state, out) per step:
+        the one-seed state before the step and the step's `StepOut`, until the trial ends."""
+        s = jax.tree.map(lambda a: a[seed_index], self.state)
+        s = self.kernels.start_trial(s, jax.random.PRNGKey(key), mode)
+        for _ in range(int(self.env_params.max_steps)):
+            s_next, out = self._step_one(s)
+            yield s, out
+            if bool(out.done):
+                return
+            s = s_next
 
     # ---------------------------------------------------------------- results
 
