@@ -116,7 +116,6 @@ READINGS = {
         "literal: eps0 = 0.005",
     ),
 }
-MUTATION_SCALES = READINGS["mutation_scale"].options
 
 
 def add_reading_options(ap: argparse.ArgumentParser) -> None:

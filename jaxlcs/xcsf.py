@@ -502,7 +502,8 @@ class Kernels:
         """`s` (the state after a step) where the trial goes on; where it ended (`done`), the
         start of the next trial (`start_trial` in the next mode, from `key`)."""
         fresh = self.start_trial(s, key, self.next_mode(s.mode))
-        return jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, s)
+        # Fields a fresh trial keeps (the population, key, GA clock) are the same arrays: no select.
+        return jax.tree.map(lambda a, b: b if a is b else jnp.where(done, a, b), fresh, s)
 
     def _reinforce(self, pop, in_set, x, payoff, do, t, explore, key):
         """Update a set if `do`, tick the GA clock, decide the GA (explore only, SPEC 1.12, 1.18)
