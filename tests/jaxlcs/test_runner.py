@@ -171,13 +171,12 @@ def test_bad_arguments_raise_value_error():
         Run("gridworld", cfg, seeds=list(range(too_many)), n_trials=4, devices=too_many)
 
 
-def test_device_count_divides_the_seeds():
-    assert device_count(1) == 1
-    assert device_count(6, 1) == 1
-    if jax.local_device_count() >= 2:
-        assert device_count(6) in (2, 3, 6) and device_count(5) in (1, 5)
-        with pytest.raises(ValueError, match="divide"):
-            device_count(3, 2)
+def test_device_count_on_one_device():
+    """The two-device cases run in the subprocess of the split test below."""
+    if jax.local_device_count() == 1:
+        assert device_count(1) == 1 and device_count(6) == 1 and device_count(6, 1) == 1
+    else:
+        assert device_count(1) == 1 and device_count(6, 1) == 1
 
 
 _SPLIT_CHECK = """
@@ -186,6 +185,13 @@ from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run, device_count
 from envs import GridParams
 assert jax.local_device_count() == 2
+# The default is the most devices that divide the seed count; an explicit count must divide it.
+assert (device_count(1), device_count(5), device_count(6), device_count(6, 1)) == (1, 1, 2, 1)
+try:
+    device_count(3, 2)
+    raise SystemExit("device_count(3, 2) did not raise")
+except ValueError as e:
+    assert "divide" in str(e)
 # TCS: its state carries the most (membranes, the set in control); the XCS step is wrapped alike.
 for tcs in (True,):
     cfg = XCSFConfig(net="snn", N=60, max_hidden=4, cover_batch=64, tcs=tcs,
