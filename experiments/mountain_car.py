@@ -7,15 +7,30 @@ phi 0.45, rho 0.005, timeout 200; inputs scaled to [0, 1]; actions decoded as (H
 (L,L) backward, mixed no push (SPEC 2.6, 5.4). There is no probe start here, so no time to
 stability: the curves record discrete steps and [M] formations of every exploit trial (the
 paper: one [M] per trial from any start within about 100 trials). Results as `experiments.driver`.
+
+After the run, each seed's final population plays `--policy-starts` greedy trials on copies of its
+state (`Run.play_trial`; no learning), and each start is replayed with a hand-written reference,
+push in the direction of the velocity (`push_with_velocity`, which reaches the goal from every
+start well inside the 200-step timeout, so one [M] per trial is possible). Per seed the summary's
+"policy" entry gives both mean step counts, the learner's [M] formations and single-[M] share,
+the share of its actions equal to the reference's in the same state, and its no-push share.
 """
 
 from __future__ import annotations
 
+import functools
 import sys
 
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import envs
 from experiments import driver
-from experiments.common import experiment_parser
+from experiments.common import experiment_parser, write_json
+from jaxlcs import xcsf
 from jaxlcs.config import XCSFConfig
+from jaxlcs.runner import Run
 
 ENV = "mountain-car"
 PROFILES = {
@@ -31,17 +46,109 @@ def make_config(n: int, max_hidden: int, net: str = "snn") -> XCSFConfig:
     return XCSFConfig(net=net, N=n, max_hidden=max_hidden, tcs=True, **TCS)
 
 
+PUSH_LEFT, NO_PUSH, PUSH_RIGHT = 0, 1, 2  # the env's actions (envs/mountain_car.py)
+
+
+def reference_action(velocity) -> int:
+    """The reference policy's action: push the way the car moves (right when at rest)."""
+    return PUSH_RIGHT if velocity >= 0 else PUSH_LEFT
+
+
+@functools.cache
+def _reference_rollout(params):
+    env, _ = envs.make(ENV)
+
+    def run(state):
+        def body(c):
+            st, _, n = c
+            a = jnp.where(st.velocity >= 0, PUSH_RIGHT, PUSH_LEFT)
+            _, st, _, done, _ = env.step(jax.random.PRNGKey(0), st, a, params)
+            return st, done, n + 1
+
+        init = (state, jnp.asarray(False), jnp.asarray(0, jnp.int32))
+        return jax.lax.while_loop(lambda c: ~c[1], body, init)[2]
+
+    return jax.jit(run)
+
+
+def push_with_velocity(env_state, params=None) -> int:
+    """Steps `reference_action` takes from a mountain-car state to the end of the trial (the goal,
+    or the env's cap)."""
+    params = params if params is not None else envs.make(ENV)[1]
+    return int(_reference_rollout(params)(env_state))
+
+
+def policy_report(run: Run, seed_index: int = 0, n_starts: int = 20) -> dict:
+    """The final greedy policy of one seed against `push_with_velocity` from the same starts.
+
+    Each start is one `Run.play_trial` (exploit, key k for k < n_starts) on a copy of the state.
+    Returns means over the starts: steps and [M] formations of the learner, its share of trials
+    in one formation, its share of actions equal to `reference_action` at the state it acted in
+    and of no-push actions, and the reference's steps from the same starts."""
+    steps, formations, reference, agree, no_push = [], [], [], [], []
+    for k in range(n_starts):
+        trial = list(run.play_trial(seed_index, key=k, mode=xcsf.EXPLOIT))
+        states = [s for s, _ in trial]
+        last = trial[-1][1]
+        steps.append(int(last.steps))
+        formations.append(int(last.formations))
+        reference.append(push_with_velocity(states[0].env_state, run.env_params))
+        # The action of step j is recorded in the state after it, so the last step's is unseen.
+        acts = np.array([int(s.action) for s in states[1:]])
+        want = np.array([reference_action(float(s.env_state.velocity)) for s in states[:-1]])
+        if acts.size:
+            agree.append(float(np.mean(acts == want)))
+            no_push.append(float(np.mean(acts == NO_PUSH)))
+    formations = np.array(formations)
+    return {
+        "starts": n_starts,
+        "steps": float(np.mean(steps)),
+        "reference_steps": float(np.mean(reference)),
+        "goal_share": float(np.mean(np.array(steps) < int(run.env_params.max_steps))),
+        "formations": float(formations.mean()),
+        "single_formation_share": float(np.mean(formations == 1)),
+        "agreement": float(np.mean(agree)) if agree else float("nan"),
+        "no_push_share": float(np.mean(no_push)) if no_push else float("nan"),
+    }
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = experiment_parser(
         __doc__, "the quick profile", "N=1000, 5000 trials, 10 seeds", population=True
     )
     ap.add_argument("--net", choices=["snn", "mlp", "both"], default="snn")
+    ap.add_argument(
+        "--policy-starts",
+        type=int,
+        default=20,
+        dest="policy_starts",
+        help="greedy trials per seed comparing the final policy with push-with-velocity (0: skip)",
+    )
     args = ap.parse_args(argv)
-    _, profile = driver.profile_of(args, PROFILES)
+    if args.policy_starts < 0:
+        raise ValueError(f"--policy-starts must be >= 0, got {args.policy_starts}")
+    name, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
     specs = [driver.Spec(net, ENV, make_config(n, h, net)) for net in nets]
-    return driver.run_profile("mountain_car", args, PROFILES, specs, nets, PAPER)
+    summary = driver.run_profile("mountain_car", args, PROFILES, specs, nets, PAPER)
+    out = driver.results_folder("mountain_car", args, name)
+    for net in nets if args.policy_starts else []:
+        final_ckpt = out / f"{net}.final.ckpt"
+        if not final_ckpt.exists():
+            continue
+        run = Run.load(final_ckpt)
+        reports = [policy_report(run, i, args.policy_starts) for i in range(len(run.seeds))]
+        summary["configs"][net]["policy"] = reports
+        for seed, r in zip(run.seeds, reports, strict=True):
+            print(
+                f"{net} seed {seed}, greedy from {r['starts']} starts: {r['steps']:.1f} steps "
+                f"(push-with-velocity {r['reference_steps']:.1f}), {r['formations']:.2f} [M], "
+                f"{r['single_formation_share']:.0%} in one [M], {r['agreement']:.0%} of actions "
+                f"as the reference, {r['no_push_share']:.0%} no push"
+            )
+    write_json(out / "summary.json", summary)
+    return summary
 
 
 if __name__ == "__main__":

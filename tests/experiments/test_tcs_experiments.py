@@ -68,15 +68,40 @@ def test_small_step_tiny_run(tmp_path):
     assert set(_summary(out)["configs"]) == {"step0.05", "step0.005"}
 
 
-def test_mountain_car_tiny_has_no_probes(tmp_path):
+def test_mountain_car_tiny_has_no_probes(tmp_path, capsys):
     out = tmp_path / "mc"
-    mountain_car.main([*TINY, "--out", str(out)])
+    mountain_car.main([*TINY, "--out", str(out), "--policy-starts", "1"])
     entry = _summary(out)["configs"]["snn"]
+    # The final policy against push-with-velocity from one start per seed.
+    assert len(entry["policy"]) == 2
+    for r in entry["policy"]:
+        assert r["starts"] == 1 and r["formations"] >= 1
+        assert 0 < r["reference_steps"] < 200 and 1 <= r["steps"] <= 1000
+        assert r["goal_share"] == (r["steps"] < 1000)
+        assert all(0 <= r[k] <= 1 for k in ("agreement", "no_push_share"))
+    assert "push-with-velocity" in capsys.readouterr().out
     assert entry["probes"] is False and entry["env"] == "mountain-car"
     assert entry["config"]["timeout"] == 200
     assert entry["metrics"]["stability"]["n"] == 0  # no probe start, no time to stability
     curves = np.load(out / "snn_curves.npz")
     assert curves["exploit_formations"].shape == (2, 2)
+
+
+def test_push_with_velocity_reaches_the_goal_inside_one_timeout_from_any_start():
+    """The reference of `mountain_car.policy_report`: one [M] (200 steps) can cover every trial."""
+    import jax
+
+    import envs
+
+    env, params = envs.make("mountain-car")
+    starts = [env.state_at(-0.5, 0.0), env.state_at(-1.2, 0.0), env.state_at(0.49, -0.07)]
+    starts += [env.reset(k, params)[1] for k in jax.random.split(jax.random.PRNGKey(3), 32)]
+    steps = [mountain_car.push_with_velocity(s, params) for s in starts]
+    assert max(steps) < 200 and min(steps) >= 1
+    assert mountain_car.reference_action(0.0) == mountain_car.PUSH_RIGHT
+    assert mountain_car.reference_action(-1e-3) == mountain_car.PUSH_LEFT
+    with pytest.raises(ValueError, match="policy-starts"):
+        mountain_car.main([*TINY, "--policy-starts", "-1"])
 
 
 def test_khepera_config_follows_the_paper():
