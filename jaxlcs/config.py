@@ -170,3 +170,14 @@ class XCSFConfig:
 
     def replace(self, **changes) -> XCSFConfig:
         return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, fields: dict) -> XCSFConfig:
+        """A config from `dataclasses.asdict` output read back from JSON (a summary.json's
+        "config"): lists become tuples, fields it lacks take their defaults, and an unknown
+        field raises ValueError naming it."""
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(fields) - known)
+        if unknown:
+            raise ValueError(f"unknown XCSFConfig field(s) {unknown}; known: {sorted(known)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in fields.items()})
