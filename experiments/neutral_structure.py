@@ -95,12 +95,22 @@ def run_generations(entry: dict) -> list[float]:
     return [2.0 * e / n for e in entry["counters"]["ga_events"]]
 
 
-def compare(entry: dict, n_lineages: int = 1000, seed: int = 0, curves: dict | None = None) -> dict:
+def compare(
+    entry: dict,
+    n_lineages: int = 1000,
+    seed: int = 0,
+    curves: dict | None = None,
+    env_name: str | None = None,
+) -> dict:
     """One finished configuration (a summary.json "configs" entry) against its neutral baseline
     at the mean generation depth of its seeds. `curves` (its saved curves, optional) supplies the
-    run's final psi, omega and tau, which the summary's metrics lack."""
+    run's final psi, omega and tau, which the summary's metrics lack. `env_name` stands in for
+    an entry written before summaries recorded their env."""
     config = XCSFConfig.from_dict(entry["config"])
-    env, _ = envs.make(entry["env"])
+    env_name = entry.get("env", env_name)
+    if env_name is None:
+        raise ValueError("the summary entry records no env (an old summary): pass --env NAME")
+    env, _ = envs.make(env_name)
     depth = run_generations(entry)
     g = int(round(float(np.mean(depth))))
     base = neutral_lineages(config, env.obs_size, [0, g], n_lineages, seed)
@@ -121,16 +131,19 @@ def _fmt(v) -> str:
     return "" if v is None else f"{v:.3g}"
 
 
-def _report_summary(path: Path, n_lineages: int, seed: int, out: Path | None) -> dict:
+def _report_summary(
+    path: Path, n_lineages: int, seed: int, out: Path | None, env_name: str | None
+) -> dict:
     summary = json.loads(path.read_text())
     result = {}
     for name, entry in summary["configs"].items():
         curves_file = path.parent / f"{name}_curves.npz"
         curves = dict(np.load(curves_file)) if curves_file.is_file() else None
-        r = compare(entry, n_lineages, seed, curves)
+        r = compare(entry, n_lineages, seed, curves, env_name)
         result[name] = r
         print(
-            f"{path.parent.name}/{name}: {entry['env']}, {r['generations']} generations "
+            f"{path.parent.name}/{name}: {entry.get('env', env_name)}, "
+            f"{r['generations']} generations "
             f"(per seed {', '.join(f'{d:.1f}' for d in r['generations_per_seed'])})"
         )
         rows = [
@@ -157,6 +170,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--generations", type=int, nargs="+", default=[0, 7, 14, 28, 60])
     ap.add_argument("--lineages", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--env", help="env of summary entries that do not record one (old summaries)")
     ap.add_argument("--out", type=Path, help="JSON output (one summary, or flags only)")
     args = ap.parse_args(argv)
     if args.lineages < 1:
@@ -168,7 +182,8 @@ def main(argv: list[str] | None = None) -> dict:
         if args.out and len(args.summaries) > 1:
             raise ValueError("--out takes one summary file; leave it out to write beside each")
         return {
-            str(p): _report_summary(p, args.lineages, args.seed, args.out) for p in args.summaries
+            str(p): _report_summary(p, args.lineages, args.seed, args.out, args.env)
+            for p in args.summaries
         }
     config = XCSFConfig(
         net=args.net, max_hidden=args.max_hidden, connection_selection=args.connection_selection

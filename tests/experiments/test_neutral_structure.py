@@ -55,3 +55,9 @@ def test_summary_comparison_uses_the_runs_generation_depth(tmp_path, capsys):
     assert "2 generations" in capsys.readouterr().out
     with pytest.raises(ValueError, match="does not exist"):
         neutral_structure.main([str(tmp_path / "missing.json")])
+
+
+def test_old_summary_without_env_needs_the_env_option(tmp_path):
+    entry = {"config": {"N": 10}, "counters": {"ga_events": [0]}, "metrics": {}}
+    with pytest.raises(ValueError, match="--env"):
+        neutral_structure.compare(entry, n_lineages=1)
