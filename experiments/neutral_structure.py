@@ -195,7 +195,9 @@ def main(argv: list[str] | None = None) -> dict:
     print(format_table(["generation", *keys], rows))
     out = args.out or Path("results/neutral_structure") / f"{args.net}-h{args.max_hidden}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    write_json(out, {"config": vars(args) | {"summaries": []}, "stats": stats})
+    settings = {k: getattr(args, k) for k in ("net", "max_hidden", "inputs", "lineages", "seed")}
+    settings["connection_selection"] = args.connection_selection
+    write_json(out, {"settings": settings, "stats": stats})
     return stats
 
 

@@ -61,3 +61,13 @@ def test_old_summary_without_env_needs_the_env_option(tmp_path):
     entry = {"config": {"N": 10}, "counters": {"ga_events": [0]}, "metrics": {}}
     with pytest.raises(ValueError, match="--env"):
         neutral_structure.compare(entry, n_lineages=1)
+
+
+def test_flags_only_writes_the_drift_table(tmp_path, capsys):
+    out = tmp_path / "drift.json"
+    argv = ["--net", "mlp", "--max-hidden", "3", "--generations", "0", "1", "--lineages", "8"]
+    stats = neutral_structure.main([*argv, "--out", str(out)])
+    saved = json.loads(out.read_text())
+    assert saved["settings"]["net"] == "mlp" and saved["settings"]["lineages"] == 8
+    assert set(saved["stats"]) == {"0", "1"} and stats[0]["connectivity"] == 100
+    assert "no selection" in capsys.readouterr().out
