@@ -12,6 +12,8 @@ For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.f
   start (SPEC 2.7); quantiles over the macroclassifiers, and how much of the population's
   numerosity and fitness sits in classifiers matching at least 90% of the states;
 - one-action classifiers: the share that advocate the same action wherever they match;
+- experience: the median number of reinforcements per macroclassifier and the share never
+  reinforced (under TCS most set members leave without an update, SPEC 4.7);
 - one greedy trial from the probe start (else an exploit start) on a copy of the seed's state: its
   length, whether it reached the goal, and, where the env knows its optimum (`optimal_steps`,
   the grids) and the run is not TCS, max PA against the optimal value V* = r * gamma^(n* - 1)
@@ -99,6 +101,7 @@ def match_profile(run: Run, seed_index: int, states: jax.Array) -> dict:
     match, act = match[:, alive], act[:, alive]
     num = np.asarray(pop.num)[alive]
     fitness = np.asarray(pop.fitness)[alive]
+    experience = np.asarray(pop.exp)[alive]
     generality = match.mean(axis=0)
     n_actions = run.kernels.n_actions
     counts = np.stack([(match & (act == a)).sum(axis=0) for a in range(n_actions)])
@@ -118,6 +121,9 @@ def match_profile(run: Run, seed_index: int, states: jax.Array) -> dict:
         "never_matching_share": float((matched == 0).mean()),
         "one_action_share": float(one_action[matched > 0].mean()) if np.any(matched) else 0.0,
         "match_set_size": float(match.sum(axis=1).mean()),
+        # How much of the population has been reinforced at all (under TCS many never are).
+        "experience_median": float(np.median(experience)) if experience.size else 0.0,
+        "never_reinforced_share": float(np.mean(experience == 0)) if experience.size else 0.0,
     }
 
 
@@ -192,6 +198,7 @@ def _row(r: dict) -> list[str]:
         f"{100 * r['broad_fitness_share']:.0f}%)",
         f"{100 * r['one_action_share']:.0f}%",
         f"{r['match_set_size']:.0f}",
+        f"{r['experience_median']:.0f} ({100 * r['never_reinforced_share']:.0f}%)",
         f"{t['steps']} ({'goal' if t['goal'] else 'cap'})",
         f"{t['pa_over_v_star']:.2f}",
         f"{np.nanmedian(t['pa_gap']):.1f}",
@@ -233,6 +240,7 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
         f"broad >= {BROAD:.0%} (num, F)",
         "one-action",
         "|[M]|",
+        "exp median (exp 0)",
         "greedy trial",
         "max PA / V*",
         "PA gap",

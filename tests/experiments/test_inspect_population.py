@@ -34,6 +34,10 @@ def test_report_figures_are_in_range_and_v_star_starts_at_the_probe_optimum(ckpt
     q = [seed["generality_quantiles"][k] for k in ("0.1", "0.25", "0.5", "0.75", "0.9")]
     assert q == sorted(q)
     assert seed["broad_share"] == pytest.approx(np.mean(g >= inspect_population.BROAD))
+    pop = Run.load(ckpt).state.pop
+    exp = np.asarray(pop.exp[0])[np.asarray(pop.alive[0])]
+    assert seed["experience_median"] == np.median(exp)
+    assert seed["never_reinforced_share"] == pytest.approx(np.mean(exp == 0))
     trial = seed["greedy_trial"]
     assert trial["mode"] == "probe" and len(trial["observations"]) == trial["steps"]
     # The probe starts 28 or 29 moves from the goal (SPEC 5.2), so V* = 1000 * 0.95^(n* - 1).
