@@ -55,10 +55,10 @@ def reference_action(velocity) -> int:
 
 
 @functools.cache
-def _reference_rollout(params):
+def _reference_rollout():
     env, _ = envs.make(ENV)
 
-    def run(state):
+    def run(state, params):
         def body(c):
             st, _, n = c
             a = jnp.where(st.velocity >= 0, PUSH_RIGHT, PUSH_LEFT)
@@ -75,7 +75,7 @@ def push_with_velocity(env_state, params=None) -> int:
     """Steps `reference_action` takes from a mountain-car state to the end of the trial (the goal,
     or the env's cap)."""
     params = params if params is not None else envs.make(ENV)[1]
-    return int(_reference_rollout(params)(env_state))
+    return int(_reference_rollout()(env_state, params))
 
 
 def policy_report(run: Run, seed_index: int = 0, n_starts: int = 20) -> dict:
@@ -133,9 +133,9 @@ def main(argv: list[str] | None = None) -> dict:
     specs = [driver.Spec(net, ENV, make_config(n, h, net)) for net in nets]
     summary = driver.run_profile("mountain_car", args, PROFILES, specs, nets, PAPER)
     out = driver.results_folder("mountain_car", args, name)
-    for net in nets if args.policy_starts else []:
+    for net in nets:
         final_ckpt = out / f"{net}.final.ckpt"
-        if not final_ckpt.exists():
+        if not args.policy_starts or not final_ckpt.exists():
             continue
         run = Run.load(final_ckpt)
         reports = [policy_report(run, i, args.policy_starts) for i in range(len(run.seeds))]
