@@ -11,10 +11,15 @@ with no selection, deletion or merging. The structure statistics are the runs' o
 
 Given summary.json files, every configuration in them is compared with its own neutral baseline:
 same config and inputs, and as many generations as the run's GA made offspring per population
-slot, 2 * ga_events / N per seed (a lineage's depth if every offspring's parent is a uniformly
-drawn classifier; the figure is an estimate). A run statistic far from its baseline is shaped by
-selection; one at its baseline is drift. Prints a table and writes the figures as JSON (default:
-beside each summary, neutral_structure.json; with flags only, under results/neutral_structure/).
+slot, 2 * ga_events / N per seed. That is a lineage's depth if every offspring's parent were a
+uniformly drawn classifier; fitness-proportionate parents from small sets make surviving
+lineages deeper, so the baseline is also given at `--deep` times that depth (default 10). Neuron
+counts and connectivity settle within a few generations and barely differ between the two;
+rates keep falling with depth (toward ~0.13, the mean of a log-uniform walk between the floor
+and 1), so a run's rate counts as selected down only if it is below both. A run statistic far
+from its baseline is shaped by selection; one at its baseline is drift. Prints a table and writes
+the figures as JSON (default: beside each summary, neutral_structure.json; with flags only, under
+results/neutral_structure/).
 """
 
 from __future__ import annotations
@@ -101,11 +106,13 @@ def compare(
     seed: int = 0,
     curves: dict | None = None,
     env_name: str | None = None,
+    deep: int = 10,
 ) -> dict:
     """One finished configuration (a summary.json "configs" entry) against its neutral baseline
     at the mean generation depth of its seeds. `curves` (its saved curves, optional) supplies the
     run's final psi, omega and tau, which the summary's metrics lack. `env_name` stands in for
-    an entry written before summaries recorded their env."""
+    an entry written before summaries recorded their env. The baseline is also taken `deep` times
+    deeper (see the module docstring)."""
     config = XCSFConfig.from_dict(entry["config"])
     env_name = entry.get("env", env_name)
     if env_name is None:
@@ -113,18 +120,28 @@ def compare(
     env, _ = envs.make(env_name)
     depth = run_generations(entry)
     g = int(round(float(np.mean(depth))))
-    base = neutral_lineages(config, env.obs_size, [0, g], n_lineages, seed)
-    rows = {}
-    for metric, key in COMPARED.items():
-        rows[metric] = {
-            "run": entry["metrics"][metric]["mean"],
+    g_deep = max(g, 1) * deep
+    base = neutral_lineages(config, env.obs_size, [0, g, g_deep], n_lineages, seed)
+    finals = {m: entry["metrics"][m]["mean"] for m in COMPARED}
+    for rate in RATES[1:]:
+        has = curves is not None and rate in curves
+        finals[rate] = float(np.mean(np.asarray(curves[rate])[:, -1])) if has else None
+    rows = {
+        name: {
+            "run": finals[name],
             "neutral": base[g][key],
+            "neutral_deep": base[g_deep][key],
             "covering": base[0][key],
         }
-    for rate in RATES[1:]:
-        run = float(np.mean(np.asarray(curves[rate])[:, -1])) if curves and rate in curves else None
-        rows[rate] = {"run": run, "neutral": base[g][rate], "covering": base[0][rate]}
-    return {"generations_per_seed": depth, "generations": g, "lineages": n_lineages, "rows": rows}
+        for name, key in [*COMPARED.items(), *((r, r) for r in RATES[1:])]
+    }
+    return {
+        "generations_per_seed": depth,
+        "generations": g,
+        "deep_generations": g_deep,
+        "lineages": n_lineages,
+        "rows": rows,
+    }
 
 
 def _fmt(v) -> str:
@@ -132,14 +149,14 @@ def _fmt(v) -> str:
 
 
 def _report_summary(
-    path: Path, n_lineages: int, seed: int, out: Path | None, env_name: str | None
+    path: Path, n_lineages: int, seed: int, out: Path | None, env_name: str | None, deep: int
 ) -> dict:
     summary = json.loads(path.read_text())
     result = {}
     for name, entry in summary["configs"].items():
         curves_file = path.parent / f"{name}_curves.npz"
         curves = dict(np.load(curves_file)) if curves_file.is_file() else None
-        r = compare(entry, n_lineages, seed, curves, env_name)
+        r = compare(entry, n_lineages, seed, curves, env_name, deep)
         result[name] = r
         print(
             f"{path.parent.name}/{name}: {entry.get('env', env_name)}, "
@@ -147,10 +164,11 @@ def _report_summary(
             f"(per seed {', '.join(f'{d:.1f}' for d in r['generations_per_seed'])})"
         )
         rows = [
-            [m, _fmt(v["run"]), _fmt(v["neutral"]), _fmt(v["covering"])]
+            [m, *(_fmt(v[k]) for k in ("run", "neutral", "neutral_deep", "covering"))]
             for m, v in r["rows"].items()
         ]
-        print(format_table(["statistic", "run (final)", "neutral", "at covering"], rows))
+        header = ["statistic", "run (final)", "neutral", f"neutral x{deep}", "at covering"]
+        print(format_table(header, rows))
     write_json(out or path.parent / "neutral_structure.json", result)
     return result
 
@@ -169,12 +187,17 @@ def main(argv: list[str] | None = None) -> dict:
     )
     ap.add_argument("--generations", type=int, nargs="+", default=[0, 7, 14, 28, 60])
     ap.add_argument("--lineages", type=int, default=1000)
+    ap.add_argument(
+        "--deep", type=int, default=10, help="the deeper baseline, in multiples of a run's depth"
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--env", help="env of summary entries that do not record one (old summaries)")
     ap.add_argument("--out", type=Path, help="JSON output (one summary, or flags only)")
     args = ap.parse_args(argv)
     if args.lineages < 1:
         raise ValueError(f"--lineages must be >= 1, got {args.lineages}")
+    if args.deep < 1:
+        raise ValueError(f"--deep must be >= 1, got {args.deep}")
     for p in args.summaries:
         if not p.is_file():
             raise ValueError(f"summary file {p} does not exist")
@@ -182,7 +205,7 @@ def main(argv: list[str] | None = None) -> dict:
         if args.out and len(args.summaries) > 1:
             raise ValueError("--out takes one summary file; leave it out to write beside each")
         return {
-            str(p): _report_summary(p, args.lineages, args.seed, args.out, args.env)
+            str(p): _report_summary(p, args.lineages, args.seed, args.out, args.env, args.deep)
             for p in args.summaries
         }
     config = XCSFConfig(

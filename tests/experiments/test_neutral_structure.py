@@ -47,14 +47,18 @@ def test_summary_comparison_uses_the_runs_generation_depth(tmp_path, capsys):
     }
     path = tmp_path / "summary.json"
     path.write_text(json.dumps({"configs": {"mlp": entry}}))
-    result = neutral_structure.main([str(path), "--lineages", "40"])[str(path)]["mlp"]
+    result = neutral_structure.main([str(path), "--lineages", "40", "--deep", "3"])[str(path)]
+    result = result["mlp"]
     assert result["generations_per_seed"] == [1.0, 3.0] and result["generations"] == 2
+    assert result["deep_generations"] == 6 and "neutral_deep" in result["rows"]["mutation"]
     assert result["rows"]["neurons"]["run"] == 2.5 and result["rows"]["psi"]["run"] is None
     assert result["rows"]["connectivity"]["covering"] == 100
     assert (tmp_path / "neutral_structure.json").is_file()
     assert "2 generations" in capsys.readouterr().out
     with pytest.raises(ValueError, match="does not exist"):
         neutral_structure.main([str(tmp_path / "missing.json")])
+    with pytest.raises(ValueError, match="--deep"):
+        neutral_structure.main([str(path), "--deep", "0"])
 
 
 def test_old_summary_without_env_needs_the_env_option(tmp_path):
