@@ -14,6 +14,8 @@ For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.f
 - one-action classifiers: the share that advocate the same action wherever they match;
 - experience: the median number of reinforcements per macroclassifier and the share never
   reinforced (under TCS most set members leave without an update, SPEC 4.7);
+- with `--parent-trials K`, the mean hidden-neuron count of the parents the GA picks over K
+  explore trials against the population's (`parent_profile`: selection on network size);
 - one greedy trial from the probe start (else an exploit start) on a copy of the seed's state: its
   length, whether it reached the goal, and, where the env knows its optimum (`optimal_steps`,
   the grids) and the run is not TCS, max PA against the optimal value V* = r * gamma^(n* - 1)
@@ -177,6 +179,34 @@ def greedy_values(run: Run, seed_index: int = 0, key: int = 0) -> dict:
     }
 
 
+def parent_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 500) -> dict:
+    """The selection differential on network size at the GA's parent choice (SPEC 1.13).
+
+    Plays `n_trials` explore trials on copies of the seed's state (`Run.play_trial`) and collects
+    the hidden-neuron counts of the parents each GA event picks (`StepOut.parents`, looked up in
+    the state after the step). The host GA does not run on the copies, so set time stamps are not
+    refreshed and events fire more often than in the run; each pair is still drawn by the fitness
+    roulette within its set. Returns the population's numerosity-weighted mean hidden neurons,
+    the parents' mean (NaN if no GA event fired) and the number of parents."""
+    pop = run.state.pop
+    alive = np.asarray(pop.alive[seed_index])
+    num = np.asarray(pop.num[seed_index])[alive]
+    hidden = np.asarray(pop.net.node_alive[seed_index]).sum(axis=-1)[alive]
+    sizes = []
+    for k in range(n_trials):
+        for s, out in run.play_trial(seed_index, key=key + k, mode=xcsf.EXPLORE, after=True):
+            fired = np.flatnonzero(np.asarray(out.ga))
+            if fired.size:
+                h = np.asarray(s.pop.net.node_alive).sum(axis=-1)
+                sizes.extend(h[np.asarray(out.parents)[fired]].ravel().tolist())
+    return {
+        "trials": n_trials,
+        "population_hidden": float((hidden * num).sum() / max(num.sum(), 1)),
+        "parent_hidden": float(np.mean(sizes)) if sizes else float("nan"),
+        "parents": len(sizes),
+    }
+
+
 def inspect(run: Run, n_states: int = 256) -> list[dict]:
     """`match_profile` and `greedy_values` of every seed of a run."""
     states = sample_states(run, n_states)
@@ -212,10 +242,20 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
     ap.add_argument("--n-random", type=int, default=4000, help="random networks (--random)")
     ap.add_argument("--hidden", type=int, default=1, help="their hidden neurons (--random)")
     ap.add_argument("--states", type=int, default=256, help="random start states to match on")
+    ap.add_argument(
+        "--parent-trials",
+        type=int,
+        default=0,
+        dest="parent_trials",
+        help="explore trials per seed measuring the GA parents' size against the population's "
+        "(0: skip)",
+    )
     ap.add_argument("--out", type=Path, help="JSON report (default: <checkpoint>.inspect.json)")
     args = ap.parse_args(argv)
     if args.states < 1:
         raise ValueError(f"--states must be >= 1, got {args.states}")
+    if args.parent_trials < 0:
+        raise ValueError(f"--parent-trials must be >= 0, got {args.parent_trials}")
     if args.random:
         if args.n_random < 1 or args.hidden < 1:
             raise ValueError("--n-random and --hidden must be >= 1")
@@ -247,6 +287,14 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
     ]
     print(f"{args.checkpoint}: {run.env_name}, {run.config.net}, N = {run.config.N}")
     print(format_table(header, [_row(r) for r in report]))
+    for i, r in enumerate(report if args.parent_trials else []):
+        r["parents"] = parent_profile(run, i, args.parent_trials)
+        pp = r["parents"]
+        print(
+            f"seed {r['seed']}: GA parents over {args.parent_trials} explore trials have "
+            f"{pp['parent_hidden']:.2f} hidden neurons ({pp['parents']} parents), the population "
+            f"{pp['population_hidden']:.2f}"
+        )
     out = args.out or args.checkpoint.with_suffix(".inspect.json")
     write_json(out, {"checkpoint": str(args.checkpoint), "n_states": args.states, "seeds": report})
     print(f"report: {out}")

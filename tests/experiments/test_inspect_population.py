@@ -72,3 +72,29 @@ def test_random_profile_shares_and_covering_favours_general_networks():
     # Covering keeps a network with probability = its generality, so it over-samples the
     # networks that match everywhere.
     assert prof["everywhere_among_covered"] >= prof["everywhere"]
+
+
+def test_parent_profile_reads_parents_from_the_population(tmp_path, capsys):
+    # The GA fires at every reinforcement (theta_ga = 0) but constructivism all but never
+    # (psi <= 0.0005 at birth), so every classifier, and so every parent, has 2 hidden neurons;
+    # a parent looked up in the wrong state or slot would show as a dead slot's 0.
+    config = XCSFConfig(
+        net="mlp",
+        N=40,
+        max_hidden=3,
+        initial_hidden=2,
+        theta_ga=0.0,
+        rate_init_max=(1.0, 0.0005, 1.0, 1.0),
+    )
+    run = Run("gridworld", config, seeds=[0], n_trials=2, env_params=GridParams(max_steps=20))
+    run.run(progress=False)
+    profile = inspect_population.parent_profile(run, 0, n_trials=2)
+    assert profile["parents"] > 0 and profile["parents"] % 2 == 0
+    assert profile["parent_hidden"] == 2.0 and profile["population_hidden"] == 2.0
+    path = tmp_path / "ga.final.ckpt"
+    run.save(path)
+    (seed,) = inspect_population.main([str(path), "--states", "4", "--parent-trials", "1"])
+    assert seed["parents"]["trials"] == 1
+    assert "GA parents over 1 explore trials" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="parent-trials"):
+        inspect_population.main([str(path), "--parent-trials", "-1"])
