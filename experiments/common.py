@@ -64,6 +64,12 @@ def write_json(path: str | os.PathLike, data) -> None:
     os.replace(tmp, path)
 
 
+def require_at_least(name: str, value: int, lo: int) -> None:
+    """Raise ValueError naming `name` (a flag or argument) unless value >= lo."""
+    if value < lo:
+        raise ValueError(f"{name} must be >= {lo}, got {value}")
+
+
 def read_json(path: str | os.PathLike) -> dict:
     path = Path(path)
     return json.loads(path.read_text()) if path.exists() else {}

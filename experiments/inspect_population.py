@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from experiments.common import format_table, write_json
+from experiments.common import format_table, require_at_least, write_json
 from jaxlcs import xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import random_networks
@@ -252,10 +252,8 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
     )
     ap.add_argument("--out", type=Path, help="JSON report (default: <checkpoint>.inspect.json)")
     args = ap.parse_args(argv)
-    if args.states < 1:
-        raise ValueError(f"--states must be >= 1, got {args.states}")
-    if args.parent_trials < 0:
-        raise ValueError(f"--parent-trials must be >= 0, got {args.parent_trials}")
+    require_at_least("--states", args.states, 1)
+    require_at_least("--parent-trials", args.parent_trials, 0)
     if args.random:
         if args.n_random < 1 or args.hidden < 1:
             raise ValueError("--n-random and --hidden must be >= 1")

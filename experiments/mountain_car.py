@@ -27,7 +27,7 @@ import numpy as np
 
 import envs
 from experiments import driver
-from experiments.common import experiment_parser, write_json
+from experiments.common import experiment_parser, require_at_least, write_json
 from jaxlcs import xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
@@ -125,8 +125,7 @@ def main(argv: list[str] | None = None) -> dict:
         help="greedy trials per seed comparing the final policy with push-with-velocity (0: skip)",
     )
     args = ap.parse_args(argv)
-    if args.policy_starts < 0:
-        raise ValueError(f"--policy-starts must be >= 0, got {args.policy_starts}")
+    require_at_least("--policy-starts", args.policy_starts, 0)
     name, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from experiments.common import format_table, write_json
+from experiments.common import format_table, require_at_least, write_json
 from jaxlcs import ga
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import Population, population_stats, random_networks
@@ -76,8 +76,7 @@ def neutral_lineages(
 ) -> dict[int, dict[str, float]]:
     """Structure statistics of `n_lineages` unselected lineages after each of `generations`
     (0: the covering distribution itself). Returns {generation: population_stats as floats}."""
-    if n_lineages < 1:
-        raise ValueError(f"n_lineages must be >= 1, got {n_lineages}")
+    require_at_least("n_lineages", n_lineages, 1)
     if not generations or min(generations) < 0:
         raise ValueError(f"generations must be non-empty and >= 0, got {list(generations)}")
     net, rates = jax.device_get(_covering(jax.random.PRNGKey(seed), n_lineages, config, n_inputs))
@@ -194,10 +193,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--env", help="env of summary entries that do not record one (old summaries)")
     ap.add_argument("--out", type=Path, help="JSON output (one summary, or flags only)")
     args = ap.parse_args(argv)
-    if args.lineages < 1:
-        raise ValueError(f"--lineages must be >= 1, got {args.lineages}")
-    if args.deep < 1:
-        raise ValueError(f"--deep must be >= 1, got {args.deep}")
+    require_at_least("--lineages", args.lineages, 1)
+    require_at_least("--deep", args.deep, 1)
     for p in args.summaries:
         if not p.is_file():
             raise ValueError(f"summary file {p} does not exist")
