@@ -49,9 +49,10 @@ def make_config(n: int, max_hidden: int, net: str = "snn") -> XCSFConfig:
 PUSH_LEFT, NO_PUSH, PUSH_RIGHT = 0, 1, 2  # the env's actions (envs/mountain_car.py)
 
 
-def reference_action(velocity) -> int:
-    """The reference policy's action: push the way the car moves (right when at rest)."""
-    return PUSH_RIGHT if velocity >= 0 else PUSH_LEFT
+def reference_action(velocity):
+    """The reference policy's action: push the way the car moves (right when at rest).
+    Elementwise on numbers, numpy arrays or traced values (the rollout and the report share it)."""
+    return jnp.where(jnp.asarray(velocity) >= 0, PUSH_RIGHT, PUSH_LEFT)
 
 
 @functools.cache
@@ -61,7 +62,7 @@ def _reference_rollout():
     def run(state, params):
         def body(c):
             st, _, n = c
-            a = jnp.where(st.velocity >= 0, PUSH_RIGHT, PUSH_LEFT)
+            a = reference_action(st.velocity)
             _, st, _, done, _ = env.step(jax.random.PRNGKey(0), st, a, params)
             return st, done, n + 1
 
@@ -95,7 +96,7 @@ def policy_report(run: Run, seed_index: int = 0, n_starts: int = 20) -> dict:
         reference.append(push_with_velocity(states[0].env_state, run.env_params))
         # The action of step j is recorded in the state after it, so the last step's is unseen.
         acts = np.array([int(s.action) for s in states[1:]])
-        want = np.array([reference_action(float(s.env_state.velocity)) for s in states[:-1]])
+        want = np.asarray(reference_action(np.array([s.env_state.velocity for s in states[:-1]])))
         if acts.size:
             agree.append(float(np.mean(acts == want)))
             no_push.append(float(np.mean(acts == NO_PUSH)))
