@@ -193,22 +193,21 @@ try:
 except ValueError as e:
     assert "divide" in str(e)
 # TCS: its state carries the most (membranes, the set in control); the XCS step is wrapped alike.
-for tcs in (True,):
-    cfg = XCSFConfig(net="snn", N=60, max_hidden=4, cover_batch=64, tcs=tcs,
-                     theta_ga=5.0 if tcs else 50.0)  # as test_seed_alone_equals_seed_in_batch
-    runs = [Run("gridworld", cfg, seeds=[3, 7], n_trials=6, env_params=GridParams(max_steps=40),
-                devices=d) for d in (1, 2)]
-    for r in runs:
-        r.run(progress=False)
-    assert "seed" in str(runs[1].state.pop.alive.sharding)
-    for c1, c2 in zip(runs[0].curves, runs[1].curves, strict=True):
-        for k in c1:
-            assert np.array_equal(c1[k], c2[k], equal_nan=True), k
-    assert runs[0].counters["ga_events"].sum() > 0
-    for k in runs[0].counters:
-        assert np.array_equal(runs[0].counters[k], runs[1].counters[k])
-    a, b = (jax.tree.leaves(jax.device_get(r.state)) for r in runs)
-    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+# theta_ga as in test_seed_alone_equals_seed_in_batch's TCS case
+cfg = XCSFConfig(net="snn", N=60, max_hidden=4, cover_batch=64, tcs=True, theta_ga=5.0)
+runs = [Run("gridworld", cfg, seeds=[3, 7], n_trials=6, env_params=GridParams(max_steps=40),
+            devices=d) for d in (1, 2)]
+for r in runs:
+    r.run(progress=False)
+assert "seed" in str(runs[1].state.pop.alive.sharding)
+for c1, c2 in zip(runs[0].curves, runs[1].curves, strict=True):
+    for k in c1:
+        assert np.array_equal(c1[k], c2[k], equal_nan=True), k
+assert runs[0].counters["ga_events"].sum() > 0
+for k in runs[0].counters:
+    assert np.array_equal(runs[0].counters[k], runs[1].counters[k])
+a, b = (jax.tree.leaves(jax.device_get(r.state)) for r in runs)
+assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 print("split ok")
 """
 
