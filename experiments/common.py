@@ -93,12 +93,14 @@ def mean_std_text(values: Sequence[float]) -> str:
 @dataclasses.dataclass(frozen=True)
 class Reading:
     """An [A] choice of SPEC that an experiment can run side by side: each option maps to the
-    suffix its configurations' names get ("" for the default) and the XCSFConfig overrides."""
+    suffix its configurations' names get ("" for the default) and the XCSFConfig overrides.
+    `tcs_only`: offered by the TCS scripts only (it changes nothing without TCS)."""
 
     flag: str
     default: str
     options: dict
     help: str
+    tcs_only: bool = False
 
 
 READINGS = {
@@ -121,13 +123,26 @@ READINGS = {
         "accuracy threshold (SPEC 8.1): relative eps0 = 0.005 x 1000 = 5 (default), "
         "literal: eps0 = 0.005",
     ),
+    # SPEC 2.7: spiking membranes persist within a TCS trial; "reset" is an ablation (fresh
+    # membranes at every evaluation), offered by the TCS scripts only.
+    "tcs_membranes": Reading(
+        "--membranes",
+        "persist",
+        {"persist": ("", {}), "reset": ("-memreset", {"tcs_membranes": "reset"})},
+        "TCS membranes (SPEC 2.7): persist within a trial (default), reset: fresh at every "
+        "evaluation (an ablation)",
+        tcs_only=True,
+    ),
 }
 
 
-def add_reading_options(ap: argparse.ArgumentParser) -> None:
-    """One option per `READINGS` entry, each also taking 'both' (run every option side by side;
-    the configurations of a non-default option get its suffix)."""
+def add_reading_options(ap: argparse.ArgumentParser, tcs: bool = False) -> None:
+    """One option per `READINGS` entry (the `tcs_only` ones only with `tcs`), each also taking
+    'both' (run every option side by side; a non-default option's configurations get its
+    suffix)."""
     for dest, r in READINGS.items():
+        if r.tcs_only and not tcs:
+            continue
         suffixes = ", ".join(f"{k}: '<name>{v[0]}'" for k, v in r.options.items())
         ap.add_argument(
             r.flag,

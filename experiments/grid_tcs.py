@@ -9,7 +9,8 @@ TCS with phi 0.45, rho 0.005, timeout 20 and the Sect. 7 parameters otherwise. S
 counts [M] formations (SPEC 4.10); an optimal probe takes n* moves in ceil(n*/20) = 2 formations
 (SPEC 5.2). The payoff's t_t counts [M] formations by default; `--time-base steps` counts discrete
 steps, `both` runs both (configurations "<net>" and "<net>-steps"); `--mutation-scale mu` adds
-"-mu" (SPEC 3.3 [A]) and `--eps0 literal` "-eps0lit" (SPEC 8.1; `experiments.common.READINGS`).
+"-mu" (SPEC 3.3 [A]), `--eps0 literal` "-eps0lit" (SPEC 8.1) and `--membranes reset` "-memreset"
+(an ablation of SPEC 2.7's persistent membranes; `experiments.common.READINGS`).
 Results, checkpoints and resumption as `experiments.driver`.
 """
 
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument(
         "--time-base", choices=["formations", "steps", "both"], default=DEFAULT_TIME_BASE
     )
-    add_reading_options(ap)
+    add_reading_options(ap, tcs=True)
     args = ap.parse_args(argv)
     _, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]

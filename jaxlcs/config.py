@@ -15,6 +15,7 @@ MUTATION_SCALES = ("fixed", "mu")
 TCS_TIME_BASES = ("formations", "steps")
 MERGE_ON = ("network", "genome")
 CONNECTION_SELECTION = ("per_link", "per_network")
+TCS_MEMBRANES = ("persist", "reset")
 
 
 def _check_range(name: str, value, lo, hi, lo_open=False, hi_open=False) -> None:
@@ -97,6 +98,10 @@ class XCSFConfig:
     rho: float = 0.005
     timeout: int = 20
     tcs_time_base: str = "formations"
+    # SPEC 2.7: under TCS membranes persist within a trial ("persist", the paper). "reset" gives
+    # every evaluation fresh membranes as without TCS: an ablation, not a reading of the paper,
+    # to measure what the carried spiking state does (no effect on the MLP).
+    tcs_membranes: str = "persist"
 
     def __post_init__(self) -> None:
         if self.net not in NET_KINDS:
@@ -156,6 +161,10 @@ class XCSFConfig:
         if self.tcs_time_base not in TCS_TIME_BASES:
             raise ValueError(
                 f"tcs_time_base must be one of {TCS_TIME_BASES}, got {self.tcs_time_base!r}"
+            )
+        if self.tcs_membranes not in TCS_MEMBRANES:
+            raise ValueError(
+                f"tcs_membranes must be one of {TCS_MEMBRANES}, got {self.tcs_membranes!r}"
             )
 
     @property

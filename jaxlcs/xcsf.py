@@ -587,7 +587,8 @@ class Kernels:
     def _step_tcs(self, s: SeedState) -> tuple[SeedState, StepOut]:
         """One environment step of the TCS loop (SPEC §4).
 
-        The new state is evaluated once, with the membranes carried since trial start. If a set
+        The new state is evaluated once, with the membranes carried since trial start (fresh ones
+        under the `tcs_membranes="reset"` ablation). If a set
         is in control it is resolved (`tcs.resolve`): continuing, it re-selects its action among
         its members (`tcs.reselect`); dropping, a new [M] forms here (covering as needed), its
         maxPA pays the dropped set e^(-rho t_i) maxPA at that set's s_A, and a new [A] takes
@@ -603,7 +604,9 @@ class Kernels:
         explore = s.mode == EXPLORE
         learn = s.mode != PROBE
 
-        high, mem_new = networks.evaluate(cfg.net, pop.net, x, s.mem, cfg)
+        # SPEC 2.7: membranes carried since trial start ("reset": fresh ones, an ablation).
+        mem_in = s.mem if cfg.tcs_membranes == "persist" else self.fresh_mem(pop.capacity)
+        high, mem_new = networks.evaluate(cfg.net, pop.net, x, mem_in, cfg)
         match = pop.alive & networks.matches(high)
         act = self.table[networks.decode(high)]
         p = predict(pop.pred_w, x, cfg.x0)

@@ -4,6 +4,7 @@ import dataclasses
 import json
 
 import numpy as np
+import pytest
 
 from envs.gridworld import GridParams
 from experiments import driver, grid_nxcsf
@@ -117,3 +118,16 @@ def test_reading_options_combine_into_named_configurations():
         assert changed == set(overrides)
     defaults = ap.parse_args([])
     assert grid_nxcsf.reading_variants(defaults) == [("", {})]
+
+
+def test_membrane_ablation_is_offered_to_tcs_scripts_only():
+    """--membranes (SPEC 2.7 ablation) exists only where add_reading_options is told tcs=True, and
+    'reset' sets tcs_membranes under the '-memreset' suffix."""
+    plain = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
+    grid_nxcsf.add_reading_options(plain)
+    with pytest.raises(SystemExit):
+        plain.parse_args(["--membranes", "reset"])
+    ap = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
+    grid_nxcsf.add_reading_options(ap, tcs=True)
+    variants = dict(grid_nxcsf.reading_variants(ap.parse_args(["--membranes", "both"])))
+    assert variants == {"": {}, "-memreset": {"tcs_membranes": "reset"}}

@@ -54,6 +54,7 @@ def test_defaults_are_the_papers():
         ("cover_batch", 0),
         ("timeout", 0),
         ("tcs_time_base", "seconds"),
+        ("tcs_membranes", "forget"),
         ("eps0", float("nan")),
     ],
 )

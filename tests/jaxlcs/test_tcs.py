@@ -298,8 +298,14 @@ def test_continuing_set_reselects_its_action_and_drops_non_advocates_without_upd
 # ------------------------------------------------------------------ membranes (SPEC 2.7, 4.1)
 
 
-def test_membranes_persist_for_members_only_and_reset_at_trial_start():
-    cfg = XCSFConfig(net="snn", N=60, tcs=True, max_hidden=3, initial_hidden=2)
+@pytest.mark.parametrize("membranes", ["persist", "reset"])
+def test_membranes_persist_for_members_only_and_reset_at_trial_start(membranes):
+    """SPEC 2.7: a continuing set's members advance one evaluation from their carried membranes,
+    everyone else keeps theirs, and a trial ends with fresh ones. Under the "reset" ablation the
+    members advance from fresh membranes instead; some step must tell the two apart."""
+    cfg = XCSFConfig(
+        net="snn", N=60, tcs=True, max_hidden=3, initial_hidden=2, tcs_membranes=membranes
+    )
     env, _ = envs.make("gridworld")
     k = xcsf.Kernels(env, GridParams(max_steps=25), "gridworld", cfg, probes=False)
     nets, rates = random_networks(jax.random.PRNGKey(3), 40, cfg, 2)
@@ -317,7 +323,7 @@ def test_membranes_persist_for_members_only_and_reset_at_trial_start():
     fresh = k.fresh_mem(pop.capacity)
     step = jax.jit(k.step)
     advance = jax.jit(lambda net, x, mem: networks.evaluate("snn", net, x, mem, cfg)[1])
-    seen_continue = seen_done = False
+    seen_continue = seen_done = differs = False
     for _ in range(400):
         before = s
         s, out = step(s)
@@ -331,13 +337,16 @@ def test_membranes_persist_for_members_only_and_reset_at_trial_start():
             others = ~members & np.asarray(before.pop.alive)
             m_before, m_after = np.asarray(before.mem.membrane), np.asarray(s.mem.membrane)
             np.testing.assert_array_equal(m_after[others], m_before[others])
-            # Members advanced by exactly one evaluation from their carried state.
-            want = advance(before.pop.net, before.obs, before.mem)
-            np.testing.assert_allclose(m_after[members], np.asarray(want.membrane)[members])
+            # Members advanced by exactly one evaluation from their carried (or fresh) state.
+            carried = np.asarray(advance(before.pop.net, before.obs, before.mem).membrane)
+            anew = np.asarray(advance(before.pop.net, before.obs, fresh).membrane)
+            want = carried if membranes == "persist" else anew
+            np.testing.assert_allclose(m_after[members], want[members])
             assert members.any()
-        if seen_continue and seen_done:
+            differs |= not np.allclose(carried[members], anew[members])
+        if seen_continue and seen_done and differs:
             break
-    assert seen_continue and seen_done
+    assert seen_continue and seen_done and differs
 
 
 def test_non_tcs_config_leaves_tcs_fields_idle():
