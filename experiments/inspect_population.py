@@ -14,8 +14,11 @@ For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.f
 - one-action classifiers: the share that advocate the same action wherever they match;
 - experience: the median number of reinforcements per macroclassifier and the share never
   reinforced (under TCS most set members leave without an update, SPEC 4.7);
-- with `--parent-trials K`, the mean hidden-neuron count of the parents the GA picks over K
-  explore trials against the population's (`parent_profile`: selection on network size);
+- with `--set-trials K` (alias `--parent-trials`), network size through the life of an action
+  set over K explore trials (`set_profile`): the mean hidden-neuron count of the population, of
+  each [A] as it forms, of the classifiers reinforced and of the parents the GA picks; the sets'
+  sizes; under TCS, how often members leave a continuing set by not matching and by not
+  advocating the re-selected action (selection on network size);
 - one greedy trial from the probe start (else an exploit start) on a copy of the seed's state: its
   length, whether it reached the goal, and, where the env knows its optimum (`optimal_steps`,
   the grids) and the run is not TCS, max PA against the optimal value V* = r * gamma^(n* - 1)
@@ -45,7 +48,7 @@ import numpy as np
 
 import envs
 from experiments.common import format_table, require_at_least, write_json
-from jaxlcs import xcsf
+from jaxlcs import networks, tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import random_networks
 from jaxlcs.runner import Run
@@ -179,32 +182,93 @@ def greedy_values(run: Run, seed_index: int = 0, key: int = 0) -> dict:
     }
 
 
-def parent_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 500) -> dict:
-    """The selection differential on network size at the GA's parent choice (SPEC 1.13).
+def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 500) -> dict:
+    """Network size through the life of an action set, and the GA's parents (SPEC 1.13, §4).
 
-    Plays `n_trials` explore trials on copies of the seed's state (`Run.play_trial`) and collects
-    the hidden-neuron counts of the parents each GA event picks (`StepOut.parents`, looked up in
-    the state after the step). The host GA does not run on the copies, so set time stamps are not
-    refreshed and events fire more often than in the run; each pair is still drawn by the fitness
-    roulette within its set. Returns the population's numerosity-weighted mean hidden neurons,
-    the parents' mean (NaN if no GA event fired) and the number of parents."""
+    Plays `n_trials` explore trials on copies of the seed's state (`Run.play_steps`) and reports
+    the numerosity-weighted mean hidden-neuron count of: the population; each [A] as it forms
+    (after covering); the classifiers reinforced (those whose experience rose in a step: the
+    dropped [D] and the set at the goal under TCS, [A]-1 and the final [A] without); and the
+    parents each GA event picks (`StepOut.parents`, looked up in the state after the step). Also
+    the mean macroclassifiers per formed set and per reinforcing step, and, under TCS, why members
+    leave a continuing set: not matching (SPEC 4.6), or matching but not advocating the
+    re-selected action (SPEC 4.8), each as a share of member-steps. The host GA does not run on
+    the copies, so set time stamps are not refreshed and events fire more often than in the run;
+    each pair is still drawn by the fitness roulette within its set. NaN where nothing was seen."""
     pop = run.state.pop
-    alive = np.asarray(pop.alive[seed_index])
-    num = np.asarray(pop.num[seed_index])[alive]
-    hidden = np.asarray(pop.net.node_alive[seed_index]).sum(axis=-1)[alive]
-    sizes = []
+    hidden = np.asarray(pop.net.node_alive[seed_index]).sum(axis=-1)
+    population = _Tally()
+    population.add(hidden, np.asarray(pop.num[seed_index]), np.asarray(pop.alive[seed_index]))
+    formed, reinforced, parents = _Tally(), _Tally(), []
+    leave = {"member_steps": 0, "no_match": 0, "action": 0}
     for k in range(n_trials):
-        for s, out in run.play_trial(seed_index, key=key + k, mode=xcsf.EXPLORE, after=True):
+        for s, s_next, out in run.play_steps(seed_index, key=key + k, mode=xcsf.EXPLORE):
+            h = np.asarray(s_next.pop.net.node_alive).sum(axis=-1)
+            num = np.asarray(s_next.pop.num)
             fired = np.flatnonzero(np.asarray(out.ga))
-            if fired.size:
-                h = np.asarray(s.pop.net.node_alive).sum(axis=-1)
-                sizes.extend(h[np.asarray(out.parents)[fired]].ravel().tolist())
+            parents.extend(h[np.asarray(out.parents)[fired]].ravel().tolist())
+            reinforced.add(h, num, np.asarray((s_next.pop.exp > s.pop.exp) & s.pop.alive))
+            if bool(out.done):
+                continue  # s_next is the next trial's start
+            if int(out.formations) > int(s.formations):
+                formed.add(h, num, np.asarray(s_next.aset if run.config.tcs else s_next.prev_mask))
+            if run.config.tcs and bool(s.chain) and int(out.reason) in tcs.CONTINUES:
+                _count_leavers(run, leave, s, s_next)
+    steps = leave["member_steps"]
     return {
         "trials": n_trials,
-        "population_hidden": float((hidden * num).sum() / max(num.sum(), 1)),
-        "parent_hidden": float(np.mean(sizes)) if sizes else float("nan"),
-        "parents": len(sizes),
+        "population_hidden": population.mean(),
+        "formed_hidden": formed.mean(),
+        "reinforced_hidden": reinforced.mean(),
+        "parent_hidden": float(np.mean(parents)) if parents else float("nan"),
+        "parents": len(parents),
+        "formed_set_size": formed.set_size(),
+        "reinforced_set_size": reinforced.set_size(),
+        "leave_no_match": leave["no_match"] / steps if steps else float("nan"),
+        "leave_action": leave["action"] / steps if steps else float("nan"),
     }
+
+
+class _Tally:
+    """Numerosity-weighted hidden-neuron sums over sets of classifiers, and the sets' sizes."""
+
+    def __init__(self):
+        self.weighted = self.num = 0.0
+        self.sets = self.members = 0
+
+    def add(self, hidden: np.ndarray, num: np.ndarray, rows: np.ndarray) -> None:
+        if rows.any():
+            self.weighted += float((hidden[rows] * num[rows]).sum())
+            self.num += float(num[rows].sum())
+            self.sets += 1
+            self.members += int(rows.sum())
+
+    def mean(self) -> float:
+        return self.weighted / self.num if self.num else float("nan")
+
+    def set_size(self) -> float:
+        return self.members / self.sets if self.sets else float("nan")
+
+
+@functools.cache
+def _matcher(config: XCSFConfig):
+    """Jitted match bits of every network from given membranes (SPEC 2.6-2.7)."""
+    return jax.jit(
+        lambda net, x, mem: networks.matches(networks.evaluate(config.net, net, x, mem, config)[0])
+    )
+
+
+def _count_leavers(run: Run, leave: dict, s, s_next) -> None:
+    """A continuing TCS step's member-steps and leavers: not matching, or not advocating the
+    re-selected action. Networks are evaluated as the step did (carried or, under the
+    "reset" ablation, fresh membranes)."""
+    cfg = run.config
+    members = np.asarray(s.aset & s.pop.alive)
+    mem = s.mem if cfg.tcs_membranes == "persist" else run.kernels.fresh_mem(members.shape[0])
+    match = np.asarray(_matcher(cfg)(s.pop.net, s.obs, mem))
+    leave["member_steps"] += int(members.sum())
+    leave["no_match"] += int((members & ~match).sum())
+    leave["action"] += int((members & match & ~np.asarray(s_next.aset)).sum())
 
 
 def inspect(run: Run, n_states: int = 256) -> list[dict]:
@@ -243,17 +307,18 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
     ap.add_argument("--hidden", type=int, default=1, help="their hidden neurons (--random)")
     ap.add_argument("--states", type=int, default=256, help="random start states to match on")
     ap.add_argument(
+        "--set-trials",
         "--parent-trials",
         type=int,
         default=0,
-        dest="parent_trials",
-        help="explore trials per seed measuring the GA parents' size against the population's "
-        "(0: skip)",
+        dest="set_trials",
+        help="explore trials per seed following network size through action sets to the GA's "
+        "parents (set_profile; 0: skip)",
     )
     ap.add_argument("--out", type=Path, help="JSON report (default: <checkpoint>.inspect.json)")
     args = ap.parse_args(argv)
     require_at_least("--states", args.states, 1)
-    require_at_least("--parent-trials", args.parent_trials, 0)
+    require_at_least("--set-trials", args.set_trials, 0)
     if args.random:
         if args.n_random < 1 or args.hidden < 1:
             raise ValueError("--n-random and --hidden must be >= 1")
@@ -285,14 +350,20 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
     ]
     print(f"{args.checkpoint}: {run.env_name}, {run.config.net}, N = {run.config.N}")
     print(format_table(header, [_row(r) for r in report]))
-    for i, r in enumerate(report if args.parent_trials else []):
-        r["parents"] = parent_profile(run, i, args.parent_trials)
-        pp = r["parents"]
+    for i, r in enumerate(report if args.set_trials else []):
+        r["sets"] = sp = set_profile(run, i, args.set_trials)
         print(
-            f"seed {r['seed']}: GA parents over {args.parent_trials} explore trials have "
-            f"{pp['parent_hidden']:.2f} hidden neurons ({pp['parents']} parents), the population "
-            f"{pp['population_hidden']:.2f}"
+            f"seed {r['seed']} over {args.set_trials} explore trials, mean hidden neurons: "
+            f"population {sp['population_hidden']:.2f}, [A] formed {sp['formed_hidden']:.2f} "
+            f"({sp['formed_set_size']:.1f} macro), reinforced {sp['reinforced_hidden']:.2f} "
+            f"({sp['reinforced_set_size']:.2f} macro per step), GA parents "
+            f"{sp['parent_hidden']:.2f} ({sp['parents']})"
         )
+        if run.config.tcs:
+            print(
+                f"  leaving a continuing set per member-step: not matching "
+                f"{sp['leave_no_match']:.3f}, not advocating the action {sp['leave_action']:.3f}"
+            )
     out = args.out or args.checkpoint.with_suffix(".inspect.json")
     write_json(out, {"checkpoint": str(args.checkpoint), "n_states": args.states, "seeds": report})
     print(f"report: {out}")

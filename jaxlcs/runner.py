@@ -382,19 +382,23 @@ class Run:
             self.save(checkpoint)
         return self.results()
 
-    def play_trial(
-        self, seed_index: int = 0, key: int = 0, mode: int = xcsf.EXPLOIT, after: bool = False
-    ):
+    def play_trial(self, seed_index: int = 0, key: int = 0, mode: int = xcsf.EXPLOIT):
         """One trial of `mode` (exploit: greedy actions; PROBE from the probe start) on a copy of a
         seed's state, whose updates are discarded with the copy. Yields (state, out) per step:
-        the one-seed state before the step (after it with `after`, e.g. to look up the classifiers
-        that `out.parents` indexes, covering included) and the step's `StepOut`, until the trial
-        ends. The host GA does not run on the copy."""
+        the one-seed state before the step and the step's `StepOut`, until the trial ends. The
+        host GA does not run on the copy (`play_steps` also yields the state after each step)."""
+        for before, _, out in self.play_steps(seed_index, key, mode):
+            yield before, out
+
+    def play_steps(self, seed_index: int = 0, key: int = 0, mode: int = xcsf.EXPLOIT):
+        """As `play_trial`, yielding (state before, state after, out) per step; the state after
+        is the one to look up the classifiers `out.parents` indexes (covering included). After
+        the trial's last step it is the next trial's start (`_end_trial`), population kept."""
         s = jax.tree.map(lambda a: a[seed_index], self.state)
         s = self.kernels.start_trial(s, jax.random.PRNGKey(key), mode)
         for _ in range(int(self.env_params.max_steps)):
             s_next, out = self._step_one(s)
-            yield (s_next if after else s), out
+            yield s, s_next, out
             if bool(out.done):
                 return
             s = s_next

@@ -37,6 +37,7 @@ class Resolution:
 
 
 CONTINUE_ALL, CONTINUE_SPLIT, DROP_NONE_MATCH, DROP_TIMEOUT, DROP_ROULETTE, DROP_FORCED = range(6)
+CONTINUES = (CONTINUE_ALL, CONTINUE_SPLIT)  # the reasons under which the set keeps control
 REASONS = (
     "continue_all",
     "continue_split",

@@ -1,8 +1,10 @@
 """The population diagnostics on a tiny grid run: figures in range and V* from SPEC 5.2."""
 
 import json
+from types import SimpleNamespace
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -10,6 +12,7 @@ from envs.gridworld import GridParams
 from experiments import inspect_population
 from jaxlcs import xcsf
 from jaxlcs.config import XCSFConfig
+from jaxlcs.population import empty
 from jaxlcs.runner import Run
 
 
@@ -74,10 +77,10 @@ def test_random_profile_shares_and_covering_favours_general_networks():
     assert prof["everywhere_among_covered"] >= prof["everywhere"]
 
 
-def test_parent_profile_reads_parents_from_the_population(tmp_path, capsys):
+def test_set_profile_reads_sets_and_parents_from_the_population(tmp_path, capsys):
     # The GA fires at every reinforcement (theta_ga = 0) but constructivism all but never
-    # (psi <= 0.0005 at birth), so every classifier, and so every parent, has 2 hidden neurons;
-    # a parent looked up in the wrong state or slot would show as a dead slot's 0.
+    # (psi <= 0.0005 at birth), so every classifier, and so every set and parent, has 2 hidden
+    # neurons; a classifier looked up in the wrong state or slot would show as a dead slot's 0.
     config = XCSFConfig(
         net="mlp",
         N=40,
@@ -88,13 +91,38 @@ def test_parent_profile_reads_parents_from_the_population(tmp_path, capsys):
     )
     run = Run("gridworld", config, seeds=[0], n_trials=2, env_params=GridParams(max_steps=20))
     run.run(progress=False)
-    profile = inspect_population.parent_profile(run, 0, n_trials=2)
+    profile = inspect_population.set_profile(run, 0, n_trials=2)
     assert profile["parents"] > 0 and profile["parents"] % 2 == 0
-    assert profile["parent_hidden"] == 2.0 and profile["population_hidden"] == 2.0
+    for stage in ("population", "formed", "reinforced", "parent"):
+        assert profile[f"{stage}_hidden"] == 2.0, stage
+    assert profile["formed_set_size"] >= 1 and profile["reinforced_set_size"] >= 1
+    assert np.isnan(profile["leave_action"])  # no TCS sets to leave
     path = tmp_path / "ga.final.ckpt"
     run.save(path)
-    (seed,) = inspect_population.main([str(path), "--states", "4", "--parent-trials", "1"])
-    assert seed["parents"]["trials"] == 1
-    assert "GA parents over 1 explore trials" in capsys.readouterr().out
-    with pytest.raises(ValueError, match="parent-trials"):
+    (seed,) = inspect_population.main([str(path), "--states", "4", "--set-trials", "1"])
+    assert seed["sets"]["trials"] == 1
+    assert "over 1 explore trials" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="set-trials"):
         inspect_population.main([str(path), "--parent-trials", "-1"])
+
+
+def test_tcs_leavers_are_split_into_not_matching_and_not_advocating():
+    """Three members of a continuing set, MLPs without hidden neurons whose outputs are their
+    biases: A matches, B does not (don't-match neuron high), C matches. Only A stays, so B left by
+    not matching and C by not advocating the re-selected action."""
+    config = XCSFConfig(net="mlp", N=10, max_hidden=2, tcs=True)
+    pop = empty(config, 2, 4)
+    h = config.max_hidden
+    dont_match = np.array([-5.0, 5.0, -5.0], np.float32)  # A, B, C
+    bias = pop.net.bias.at[:3, h + 2].set(dont_match)
+    pop = pop.replace(
+        net=pop.net.replace(bias=bias, node_alive=pop.net.node_alive.at[:3].set(False)),
+        alive=pop.alive.at[:3].set(True),
+        num=pop.num.at[:3].set(1),
+    )
+    members = jnp.zeros(pop.capacity, bool).at[:3].set(True)
+    s = SimpleNamespace(aset=members, pop=pop, obs=jnp.array([0.3, 0.6]), mem=None)
+    s_next = SimpleNamespace(aset=jnp.zeros(pop.capacity, bool).at[0].set(True))
+    leave = {"member_steps": 0, "no_match": 0, "action": 0}
+    inspect_population._count_leavers(SimpleNamespace(config=config), leave, s, s_next)
+    assert leave == {"member_steps": 3, "no_match": 1, "action": 1}
