@@ -14,6 +14,9 @@ For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.f
 - one-action classifiers: the share that advocate the same action wherever they match;
 - experience: the median number of reinforcements per macroclassifier and the share never
   reinforced (under TCS most set members leave without an update, SPEC 4.7);
+- flicker: each state evaluated 6 times in a row with membranes carried from fresh (as a set in
+  control under TCS evaluates them, SPEC 2.7), the share of consecutive evaluations in which a
+  classifier's decoded action, and its match bit, change; 0 for the MLP, which has no state;
 - with `--set-trials K` (alias `--parent-trials`), network size through the life of an action
   set over K explore trials (`set_profile`): the mean hidden-neuron count of the population, of
   each [A] as it forms, of the classifiers reinforced and of the parents the GA picks; the sets'
@@ -75,6 +78,28 @@ def _match_all(net, alive, states, table, config) -> tuple[np.ndarray, np.ndarra
     return np.asarray(match), np.asarray(act)
 
 
+REPEATS = 6  # evaluations of one input in a row with carried membranes (`flicker`)
+
+
+@functools.cache
+def _flicker(config: XCSFConfig, n_inputs: int, repeats: int = REPEATS):
+    """Jitted: for networks `net` and states [K, I], each network's share of consecutive pairs
+    among `repeats` evaluations of one input, membranes carried from fresh (SPEC 2.7 under TCS),
+    in which its decoded action (through `table`) or its match bit changes; [K, C] each."""
+
+    def one(net, table, x):
+        mem0 = networks.initial_state(config.net, net.node_alive.shape[0], n_inputs, config)
+
+        def body(mem, _):
+            high, mem = networks.evaluate(config.net, net, x, mem, config)
+            return mem, (table[networks.decode(high)], networks.matches(high))
+
+        _, (act, match) = jax.lax.scan(body, mem0, None, length=repeats)
+        return (act[1:] != act[:-1]).mean(axis=0), (match[1:] != match[:-1]).mean(axis=0)
+
+    return jax.jit(lambda net, table, states: jax.lax.map(lambda x: one(net, table, x), states))
+
+
 def random_profile(
     net: str, n: int = 4000, n_hidden: int = 1, n_states: int = 256, env_name: str = "gridworld"
 ) -> dict:
@@ -102,6 +127,8 @@ def match_profile(run: Run, seed_index: int, states: jax.Array) -> dict:
     """Generality and action consistency of one seed's live classifiers on `states` [K, I]."""
     pop = jax.tree.map(lambda a: a[seed_index], run.state.pop)
     match, act = _match_all(pop.net, pop.alive, states, run.kernels.table, run.config)
+    flicker = _flicker(run.config, states.shape[-1])(pop.net, run.kernels.table, states)
+    flicker_act, flicker_match = (np.asarray(f) for f in flicker)
     alive = np.asarray(pop.alive)
     match, act = match[:, alive], act[:, alive]
     num = np.asarray(pop.num)[alive]
@@ -129,6 +156,10 @@ def match_profile(run: Run, seed_index: int, states: jax.Array) -> dict:
         # How much of the population has been reinforced at all (under TCS many never are).
         "experience_median": float(np.median(experience)) if experience.size else 0.0,
         "never_reinforced_share": float(np.mean(experience == 0)) if experience.size else 0.0,
+        # The same input evaluated REPEATS times with carried membranes: how often the advocated
+        # action and the match bit change (0 for the MLP, which has no state).
+        "action_flicker": float(flicker_act[:, alive].mean()),
+        "match_flicker": float(flicker_match[:, alive].mean()),
     }
 
 
@@ -293,6 +324,7 @@ def _row(r: dict) -> list[str]:
         f"{100 * r['one_action_share']:.0f}%",
         f"{r['match_set_size']:.0f}",
         f"{r['experience_median']:.0f} ({100 * r['never_reinforced_share']:.0f}%)",
+        f"{r['action_flicker']:.2f} / {r['match_flicker']:.2f}",
         f"{t['steps']} ({'goal' if t['goal'] else 'cap'})",
         f"{t['pa_over_v_star']:.2f}",
         f"{np.nanmedian(t['pa_gap']):.1f}",
@@ -344,6 +376,7 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
         "one-action",
         "|[M]|",
         "exp median (exp 0)",
+        "flicker: action / match",
         "greedy trial",
         "max PA / V*",
         "PA gap",

@@ -10,9 +10,9 @@ import pytest
 
 from envs.gridworld import GridParams
 from experiments import inspect_population
-from jaxlcs import xcsf
+from jaxlcs import networks, xcsf
 from jaxlcs.config import XCSFConfig
-from jaxlcs.population import empty
+from jaxlcs.population import empty, random_networks
 from jaxlcs.runner import Run
 
 
@@ -45,6 +45,38 @@ def test_report_figures_are_in_range_and_v_star_starts_at_the_probe_optimum(ckpt
     assert trial["mode"] == "probe" and len(trial["observations"]) == trial["steps"]
     # The probe starts 28 or 29 moves from the goal (SPEC 5.2), so V* = 1000 * 0.95^(n* - 1).
     assert min(abs(trial["v_star"][0] - 1000 * 0.95**n) for n in (27, 28)) < 1e-6 * 1000
+
+
+@pytest.mark.parametrize("net", ["mlp", "snn"])
+def test_flicker_counts_output_changes_over_repeated_evaluations(net):
+    """Against a plain loop of `networks.evaluate` on each state, membranes carried: the share of
+    consecutive evaluations whose decoded action / match bit differ. The MLP has no state, so
+    it never flickers; random spiking networks do."""
+    config = XCSFConfig(net=net, max_hidden=3)
+    nets, _ = random_networks(jax.random.PRNGKey(5), 50, config, 2, n_hidden=3)
+    states = jax.random.uniform(jax.random.PRNGKey(6), (4, 2))
+    table = xcsf.decode_table("gridworld")
+    act, match = (
+        np.asarray(a) for a in inspect_population._flicker(config, 2)(nets, table, states)
+    )
+    want_act, want_match = np.zeros((4, 50)), np.zeros((4, 50))
+    for i, x in enumerate(states):
+        mem = networks.initial_state(net, 50, 2, config)
+        outs = []
+        for _ in range(inspect_population.REPEATS):
+            high, mem = networks.evaluate(net, nets, x, mem, config)
+            outs.append(
+                (np.asarray(table[networks.decode(high)]), np.asarray(networks.matches(high)))
+            )
+        for a, b in zip(outs, outs[1:], strict=False):
+            want_act[i] += (a[0] != b[0]) / (len(outs) - 1)
+            want_match[i] += (a[1] != b[1]) / (len(outs) - 1)
+    np.testing.assert_allclose(act, want_act, atol=1e-6)
+    np.testing.assert_allclose(match, want_match, atol=1e-6)
+    if net == "mlp":
+        assert act.max() == 0 and match.max() == 0
+    else:
+        assert act.max() > 0
 
 
 def test_generality_agrees_with_matching_each_state_alone(ckpt):
