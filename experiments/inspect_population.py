@@ -223,14 +223,18 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
     parents each GA event picks (`StepOut.parents`, looked up in the state after the step). Also
     the mean macroclassifiers per formed set and per reinforcing step, and, under TCS, why members
     leave a continuing set: not matching (SPEC 4.6), or matching but not advocating the
-    re-selected action (SPEC 4.8), each as a share of member-steps. The host GA does not run on
-    the copies, so set time stamps are not refreshed and events fire more often than in the run;
-    each pair is still drawn by the fitness roulette within its set. NaN where nothing was seen."""
+    re-selected action (SPEC 4.8), each as a share of member-steps. `ga_sets`: the GA events by
+    the size of the set they fired on (1, 2-3, 4+ macroclassifiers) and those sets' mean hidden
+    neurons (steps that reinforced two sets are left out). The GA draws one pair per set however
+    large (SPEC 1.13), so the members of small sets reproduce most per head. The kernels refresh
+    the sets' GA time stamps as in the run, but the host GA does not run on the copies: no
+    offspring are inserted and nobody is deleted. NaN where nothing was seen."""
     pop = run.state.pop
     hidden = np.asarray(pop.net.node_alive[seed_index]).sum(axis=-1)
     population = _Tally()
     population.add(hidden, np.asarray(pop.num[seed_index]), np.asarray(pop.alive[seed_index]))
     formed, reinforced, parents = _Tally(), _Tally(), []
+    ga_sets = {b: _Tally() for b in GA_SET_BINS}
     leave = {"member_steps": 0, "no_match": 0, "action": 0}
     for k in range(n_trials):
         for s, s_next, out in run.play_steps(seed_index, key=key + k, mode=xcsf.EXPLORE):
@@ -238,7 +242,10 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
             num = np.asarray(s_next.pop.num)
             fired = np.flatnonzero(np.asarray(out.ga))
             parents.extend(h[np.asarray(out.parents)[fired]].ravel().tolist())
-            reinforced.add(h, num, np.asarray((s_next.pop.exp > s.pop.exp) & s.pop.alive))
+            rows = np.asarray((s_next.pop.exp > s.pop.exp) & s.pop.alive)
+            reinforced.add(h, num, rows)
+            if fired.size == 1 and _one_set_reinforced(run, s, out):
+                ga_sets[_size_bin(rows.sum())].add(h, num, rows)
             if bool(out.done):
                 continue  # s_next is the next trial's start
             if int(out.formations) > int(s.formations):
@@ -257,7 +264,26 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
         "reinforced_set_size": reinforced.set_size(),
         "leave_no_match": leave["no_match"] / steps if steps else float("nan"),
         "leave_action": leave["action"] / steps if steps else float("nan"),
+        "ga_sets": {b: {"events": t.sets, "hidden": t.mean()} for b, t in ga_sets.items()},
     }
+
+
+GA_SET_BINS = ("1", "2-3", "4+")  # members of the set a GA event fires on
+
+
+def _size_bin(members: int) -> str:
+    return "1" if members == 1 else "2-3" if members <= 3 else "4+"
+
+
+def _one_set_reinforced(run: Run, s, out) -> bool:
+    """Whether the step reinforced one set only, so that the classifiers whose experience rose
+    are the set the GA fired on. Two are reinforced at the goal after a drop under TCS (the
+    dropped [D] and the new set), and at the goal after a first step without TCS ([A]-1, [A])."""
+    if not bool(out.goal):
+        return True
+    if run.config.tcs:
+        return not (bool(s.chain) and int(out.reason) not in tcs.CONTINUES)
+    return not bool(s.has_prev)
 
 
 class _Tally:
@@ -392,6 +418,11 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
             f"({sp['reinforced_set_size']:.2f} macro per step), GA parents "
             f"{sp['parent_hidden']:.2f} ({sp['parents']})"
         )
+        bins = ", ".join(
+            f"{b} members: {v['events']} events, {v['hidden']:.2f}"
+            for b, v in sp["ga_sets"].items()
+        )
+        print(f"  sets the GA fired on, by size: {bins}")
         if run.config.tcs:
             print(
                 f"  leaving a continuing set per member-step: not matching "

@@ -129,6 +129,9 @@ def test_set_profile_reads_sets_and_parents_from_the_population(tmp_path, capsys
         assert profile[f"{stage}_hidden"] == 2.0, stage
     assert profile["formed_set_size"] >= 1 and profile["reinforced_set_size"] >= 1
     assert np.isnan(profile["leave_action"])  # no TCS sets to leave
+    events = [v["events"] for v in profile["ga_sets"].values()]
+    assert 0 < sum(events) <= profile["parents"] // 2  # one pair of parents per GA event
+    assert all(v["hidden"] == 2.0 for v in profile["ga_sets"].values() if v["events"])
     path = tmp_path / "ga.final.ckpt"
     run.save(path)
     (seed,) = inspect_population.main([str(path), "--states", "4", "--set-trials", "1"])
