@@ -100,7 +100,8 @@ class XCSFConfig:
     tcs_time_base: str = "formations"
     # SPEC 2.7: under TCS membranes persist within a trial ("persist", the paper). "reset" gives
     # every evaluation fresh membranes as without TCS: an ablation, not a reading of the paper,
-    # to measure what the carried spiking state does (no effect on the MLP).
+    # to measure what the carried spiking state does (no effect on the MLP, nor without TCS,
+    # where every evaluation starts fresh anyway).
     tcs_membranes: str = "persist"
 
     def __post_init__(self) -> None:
