@@ -226,9 +226,11 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
     re-selected action (SPEC 4.8), each as a share of member-steps. `ga_sets`: the GA events by
     the size of the set they fired on (1, 2-3, 4+ macroclassifiers) and those sets' mean hidden
     neurons (steps that reinforced two sets are left out). The GA draws one pair per set however
-    large (SPEC 1.13), so the members of small sets reproduce most per head. The kernels refresh
-    the sets' GA time stamps as in the run, but the host GA does not run on the copies: no
-    offspring are inserted and nobody is deleted. NaN where nothing was seen."""
+    large (SPEC 1.13), so the members of small sets reproduce most per head. Under TCS, each set
+    is also followed from formation to its end: how many end with one member, and those sets'
+    mean hidden neurons at formation against their survivor's (plain means over macros). The
+    kernels refresh the sets' GA time stamps as in the run, but the host GA does not run on the
+    copies: no offspring are inserted and nobody is deleted. NaN where nothing was seen."""
     pop = run.state.pop
     hidden = np.asarray(pop.net.node_alive[seed_index]).sum(axis=-1)
     population = _Tally()
@@ -236,6 +238,7 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
     formed, reinforced, parents = _Tally(), _Tally(), []
     ga_sets = {b: _Tally() for b in GA_SET_BINS}
     leave = {"member_steps": 0, "no_match": 0, "action": 0}
+    alone = _Survivors()
     for k in range(n_trials):
         for s, s_next, out in run.play_steps(seed_index, key=key + k, mode=xcsf.EXPLORE):
             h = np.asarray(s_next.pop.net.node_alive).sum(axis=-1)
@@ -246,9 +249,12 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
             reinforced.add(h, num, rows)
             if fired.size == 1 and _one_set_reinforced(run, s, out):
                 ga_sets[_size_bin(rows.sum())].add(h, num, rows)
+            is_formation = int(out.formations) > int(s.formations)
+            if run.config.tcs:
+                alone.step(s, s_next, is_formation, bool(out.done))
             if bool(out.done):
                 continue  # s_next is the next trial's start
-            if int(out.formations) > int(s.formations):
+            if is_formation:
                 formed.add(h, num, np.asarray(s_next.aset if run.config.tcs else s_next.prev_mask))
             if run.config.tcs and bool(s.chain) and int(out.reason) in tcs.CONTINUES:
                 _count_leavers(run, leave, s, s_next)
@@ -265,7 +271,41 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
         "leave_no_match": leave["no_match"] / steps if steps else float("nan"),
         "leave_action": leave["action"] / steps if steps else float("nan"),
         "ga_sets": {b: {"events": t.sets, "hidden": t.mean()} for b, t in ga_sets.items()},
+        **alone.report(),
     }
+
+
+class _Survivors:
+    """TCS sets followed from formation to their end (the next [M] or the trial's end): how many
+    end with a single member, and those sets' mean hidden neurons at formation against their
+    survivor's."""
+
+    def __init__(self):
+        self.sets = self.alone = 0
+        self.formed = self.survivor = 0.0
+        self.current = None  # mean hidden of the set in control, at its formation
+
+    def step(self, s, s_next, is_formation: bool, done: bool) -> None:
+        if self.current is not None and (is_formation or done):
+            last = np.asarray(s.aset & s.pop.alive)
+            self.sets += 1
+            if last.sum() == 1:
+                self.alone += 1
+                self.formed += self.current
+                self.survivor += float(np.asarray(s.pop.net.node_alive)[last].sum())
+            self.current = None
+        if is_formation and not done:
+            members = np.asarray(s_next.aset)
+            self.current = float(np.asarray(s_next.pop.net.node_alive)[members].sum(-1).mean())
+
+    def report(self) -> dict:
+        nan = float("nan")
+        return {
+            "sets_followed": self.sets,
+            "sets_ending_alone": self.alone,
+            "alone_formed_hidden": self.formed / self.alone if self.alone else nan,
+            "alone_survivor_hidden": self.survivor / self.alone if self.alone else nan,
+        }
 
 
 GA_SET_BINS = ("1", "2-3", "4+")  # members of the set a GA event fires on
@@ -424,6 +464,11 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
         )
         print(f"  sets the GA fired on, by size: {bins}")
         if run.config.tcs:
+            print(
+                f"  sets ending with one member: {sp['sets_ending_alone']} of "
+                f"{sp['sets_followed']}, formed with {sp['alone_formed_hidden']:.2f} hidden "
+                f"neurons on average, survivor {sp['alone_survivor_hidden']:.2f}"
+            )
             print(
                 f"  leaving a continuing set per member-step: not matching "
                 f"{sp['leave_no_match']:.3f}, not advocating the action {sp['leave_action']:.3f}"
