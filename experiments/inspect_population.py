@@ -397,6 +397,31 @@ def _row(r: dict) -> list[str]:
     ]
 
 
+def _print_sets(seed: int, n_trials: int, sp: dict, tcs_run: bool) -> None:
+    """The lines `main` prints for one seed's `set_profile`."""
+    print(
+        f"seed {seed} over {n_trials} explore trials, mean hidden neurons: "
+        f"population {sp['population_hidden']:.2f}, [A] formed {sp['formed_hidden']:.2f} "
+        f"({sp['formed_set_size']:.1f} macro), reinforced {sp['reinforced_hidden']:.2f} "
+        f"({sp['reinforced_set_size']:.2f} macro per step), GA parents "
+        f"{sp['parent_hidden']:.2f} ({sp['parents']})"
+    )
+    bins = ", ".join(
+        f"{b} members: {v['events']} events, {v['hidden']:.2f}" for b, v in sp["ga_sets"].items()
+    )
+    print(f"  sets the GA fired on, by size: {bins}")
+    if tcs_run:
+        print(
+            f"  sets ending with one member: {sp['sets_ending_alone']} of "
+            f"{sp['sets_followed']}, formed with {sp['alone_formed_hidden']:.2f} hidden "
+            f"neurons on average, survivor {sp['alone_survivor_hidden']:.2f}"
+        )
+        print(
+            f"  leaving a continuing set per member-step: not matching "
+            f"{sp['leave_no_match']:.3f}, not advocating the action {sp['leave_action']:.3f}"
+        )
+
+
 def main(argv: list[str] | None = None) -> list[dict] | dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("checkpoint", type=Path, nargs="?", help="a Run checkpoint (.ckpt)")
@@ -450,29 +475,8 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
     print(f"{args.checkpoint}: {run.env_name}, {run.config.net}, N = {run.config.N}")
     print(format_table(header, [_row(r) for r in report]))
     for i, r in enumerate(report if args.set_trials else []):
-        r["sets"] = sp = set_profile(run, i, args.set_trials)
-        print(
-            f"seed {r['seed']} over {args.set_trials} explore trials, mean hidden neurons: "
-            f"population {sp['population_hidden']:.2f}, [A] formed {sp['formed_hidden']:.2f} "
-            f"({sp['formed_set_size']:.1f} macro), reinforced {sp['reinforced_hidden']:.2f} "
-            f"({sp['reinforced_set_size']:.2f} macro per step), GA parents "
-            f"{sp['parent_hidden']:.2f} ({sp['parents']})"
-        )
-        bins = ", ".join(
-            f"{b} members: {v['events']} events, {v['hidden']:.2f}"
-            for b, v in sp["ga_sets"].items()
-        )
-        print(f"  sets the GA fired on, by size: {bins}")
-        if run.config.tcs:
-            print(
-                f"  sets ending with one member: {sp['sets_ending_alone']} of "
-                f"{sp['sets_followed']}, formed with {sp['alone_formed_hidden']:.2f} hidden "
-                f"neurons on average, survivor {sp['alone_survivor_hidden']:.2f}"
-            )
-            print(
-                f"  leaving a continuing set per member-step: not matching "
-                f"{sp['leave_no_match']:.3f}, not advocating the action {sp['leave_action']:.3f}"
-            )
+        r["sets"] = set_profile(run, i, args.set_trials)
+        _print_sets(r["seed"], args.set_trials, r["sets"], run.config.tcs)
     out = args.out or args.checkpoint.with_suffix(".inspect.json")
     write_json(out, {"checkpoint": str(args.checkpoint), "n_states": args.states, "seeds": report})
     print(f"report: {out}")
