@@ -227,8 +227,9 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
     the size of the set they fired on (1, 2-3, 4+ macroclassifiers) and those sets' mean hidden
     neurons (steps that reinforced two sets are left out). The GA draws one pair per set however
     large (SPEC 1.13), so the members of small sets reproduce most per head. Under TCS, each set
-    is also followed from formation to its end: how many end with one member, and those sets'
-    mean hidden neurons at formation against their survivor's (plain means over macros). The
+    is also followed from formation to its end (`_SetLives.report`): how many end with one
+    member, those sets' mean hidden neurons at formation against their survivor's, and step by
+    step after formation how the members' mean hidden shifts and how many are left. The
     kernels refresh the sets' GA time stamps as in the run, but the host GA does not run on the
     copies: no offspring are inserted and nobody is deleted. NaN where nothing was seen."""
     pop = run.state.pop
@@ -238,7 +239,7 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
     formed, reinforced, parents = _Tally(), _Tally(), []
     ga_sets = {b: _Tally() for b in GA_SET_BINS}
     leave = {"member_steps": 0, "no_match": 0, "action": 0}
-    alone = _Survivors()
+    lives = _SetLives()
     for k in range(n_trials):
         for s, s_next, out in run.play_steps(seed_index, key=key + k, mode=xcsf.EXPLORE):
             h = np.asarray(s_next.pop.net.node_alive).sum(axis=-1)
@@ -251,7 +252,7 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
                 ga_sets[_size_bin(rows.sum())].add(h, num, rows)
             is_formation = int(out.formations) > int(s.formations)
             if run.config.tcs:
-                alone.step(s, s_next, is_formation, bool(out.done))
+                lives.step(s_next, is_formation, bool(out.done))
             if bool(out.done):
                 continue  # s_next is the next trial's start
             if is_formation:
@@ -271,40 +272,57 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
         "leave_no_match": leave["no_match"] / steps if steps else float("nan"),
         "leave_action": leave["action"] / steps if steps else float("nan"),
         "ga_sets": {b: {"events": t.sets, "hidden": t.mean()} for b, t in ga_sets.items()},
-        **alone.report(),
+        **lives.report(),
     }
 
 
-class _Survivors:
-    """TCS sets followed from formation to their end (the next [M] or the trial's end): how many
-    end with a single member, and those sets' mean hidden neurons at formation against their
-    survivor's."""
+LIFE_STEPS = 8  # steps after formation over which `_SetLives` reports a set's shrinking
 
-    def __init__(self):
-        self.sets = self.alone = 0
-        self.formed = self.survivor = 0.0
-        self.current = None  # mean hidden of the set in control, at its formation
 
-    def step(self, s, s_next, is_formation: bool, done: bool) -> None:
+class _SetLives:
+    """TCS sets followed from formation to their end (the next [M] or the trial's end): after
+    each step, the number of members and their mean hidden neurons (plain means over macros)."""
+
+    def __init__(self, steps: int = LIFE_STEPS):
+        self.steps = steps
+        self.lives: list[list[tuple[int, float]]] = []
+        self.current = None
+
+    def step(self, s_next, is_formation: bool, done: bool) -> None:
         if self.current is not None and (is_formation or done):
-            last = np.asarray(s.aset & s.pop.alive)
-            self.sets += 1
-            if last.sum() == 1:
-                self.alone += 1
-                self.formed += self.current
-                self.survivor += float(np.asarray(s.pop.net.node_alive)[last].sum())
+            self.lives.append(self.current)
             self.current = None
-        if is_formation and not done:
-            members = np.asarray(s_next.aset)
-            self.current = float(np.asarray(s_next.pop.net.node_alive)[members].sum(-1).mean())
+        members = np.asarray(s_next.aset)
+        if done or not members.any() or (self.current is None and not is_formation):
+            return
+        hidden = float(np.asarray(s_next.pop.net.node_alive)[members].sum(-1).mean())
+        if is_formation:
+            self.current = []
+        self.current.append((int(members.sum()), hidden))
 
     def report(self) -> dict:
+        """Sets followed; those ending with one member, with their mean hidden at formation and
+        their survivor's; and, k steps after formation (k < steps), the mean over sets of the
+        members' mean hidden minus the set's at formation, and the median members."""
+        alone = [life for life in self.lives if life[-1][0] == 1]
         nan = float("nan")
+        shift = np.full((len(self.lives), self.steps), np.nan)
+        members = np.full((len(self.lives), self.steps), np.nan)
+        for j, life in enumerate(self.lives):
+            for k, (n, h) in enumerate(life[: self.steps]):
+                shift[j, k], members[j, k] = h - life[0][1], n
+        seen = ~np.isnan(shift).all(axis=0)
         return {
-            "sets_followed": self.sets,
-            "sets_ending_alone": self.alone,
-            "alone_formed_hidden": self.formed / self.alone if self.alone else nan,
-            "alone_survivor_hidden": self.survivor / self.alone if self.alone else nan,
+            "sets_followed": len(self.lives),
+            "sets_ending_alone": len(alone),
+            "alone_formed_hidden": float(np.mean([li[0][1] for li in alone])) if alone else nan,
+            "alone_survivor_hidden": float(np.mean([li[-1][1] for li in alone])) if alone else nan,
+            "hidden_shift_by_step": [
+                float(np.nanmean(shift[:, k])) if seen[k] else nan for k in range(self.steps)
+            ],
+            "members_by_step": [
+                float(np.nanmedian(members[:, k])) if seen[k] else nan for k in range(self.steps)
+            ],
         }
 
 
@@ -416,6 +434,9 @@ def _print_sets(seed: int, n_trials: int, sp: dict, tcs_run: bool) -> None:
             f"{sp['sets_followed']}, formed with {sp['alone_formed_hidden']:.2f} hidden "
             f"neurons on average, survivor {sp['alone_survivor_hidden']:.2f}"
         )
+        shift = " ".join(f"{v:+.2f}" for v in sp["hidden_shift_by_step"])
+        left = " ".join(f"{v:.0f}" for v in sp["members_by_step"])
+        print(f"  k steps after formation: members' hidden shift {shift}; median members {left}")
         print(
             f"  leaving a continuing set per member-step: not matching "
             f"{sp['leave_no_match']:.3f}, not advocating the action {sp['leave_action']:.3f}"

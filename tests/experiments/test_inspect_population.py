@@ -163,25 +163,26 @@ def test_tcs_leavers_are_split_into_not_matching_and_not_advocating():
     assert leave == {"member_steps": 3, "no_match": 1, "action": 1}
 
 
-def test_survivors_follow_each_set_from_formation_to_its_end():
-    """A set formed by slots 0-2 (1, 2, 3 hidden neurons) that ends with slot 2 alone counts as
-    ending alone, formed at 2.0 and survived by 3; a set that ends with two members does not."""
+def test_set_lives_follow_each_set_from_formation_to_its_end():
+    """A set formed by slots 0-2 (1, 2, 3 hidden neurons) that shrinks to slot 2 alone counts as
+    ending alone, formed at 2.0 and survived by 3, shifted +1 one step on; a set of slots 1 and 3
+    (2 and 1 neurons) that ends at the trial's end with both does not end alone."""
     node_alive = np.zeros((4, 3), bool)
     for i, n in enumerate((1, 2, 3, 1)):
         node_alive[i, :n] = True
-    pop = SimpleNamespace(net=SimpleNamespace(node_alive=node_alive), alive=np.ones(4, bool))
+    pop = SimpleNamespace(net=SimpleNamespace(node_alive=node_alive))
 
     def state(members):
         return SimpleNamespace(aset=np.isin(np.arange(4), members), pop=pop)
 
-    track = inspect_population._Survivors()
-    track.step(state([]), state([0, 1, 2]), is_formation=True, done=False)  # [A] forms
-    track.step(state([0, 1, 2]), state([2]), is_formation=False, done=False)  # two leave
-    track.step(state([2]), state([1, 3]), is_formation=True, done=False)  # ends; a new set
-    track.step(state([1, 3]), state([]), is_formation=False, done=True)  # ends with two
-    assert track.report() == {
-        "sets_followed": 2,
-        "sets_ending_alone": 1,
-        "alone_formed_hidden": 2.0,
-        "alone_survivor_hidden": 3.0,
-    }
+    lives = inspect_population._SetLives(steps=3)
+    lives.step(state([0, 1, 2]), is_formation=True, done=False)  # [A] forms
+    lives.step(state([2]), is_formation=False, done=False)  # two leave
+    lives.step(state([1, 3]), is_formation=True, done=False)  # it ends; a new set forms
+    lives.step(state([]), is_formation=False, done=True)  # the trial ends with two members
+    report = lives.report()
+    assert report["sets_followed"] == 2 and report["sets_ending_alone"] == 1
+    assert report["alone_formed_hidden"] == 2.0 and report["alone_survivor_hidden"] == 3.0
+    assert report["hidden_shift_by_step"][:2] == [0.0, 1.0]
+    assert np.isnan(report["hidden_shift_by_step"][2])
+    assert report["members_by_step"][:2] == [2.5, 1.0]
