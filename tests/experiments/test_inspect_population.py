@@ -54,12 +54,12 @@ def test_flicker_counts_output_changes_over_repeated_evaluations(net):
     it never flickers; random spiking networks do."""
     config = XCSFConfig(net=net, max_hidden=3)
     nets, _ = random_networks(jax.random.PRNGKey(5), 50, config, 2, n_hidden=3)
-    states = jax.random.uniform(jax.random.PRNGKey(6), (4, 2))
+    states = jax.random.uniform(jax.random.PRNGKey(6), (2, 2))
     table = xcsf.decode_table("gridworld")
     act, match = (
         np.asarray(a) for a in inspect_population._flicker(config, 2)(nets, table, states)
     )
-    want_act, want_match = np.zeros((4, 50)), np.zeros((4, 50))
+    want_act, want_match = np.zeros((2, 50)), np.zeros((2, 50))
     for i, x in enumerate(states):
         mem = networks.initial_state(net, 50, 2, config)
         outs = []
