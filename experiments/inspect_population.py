@@ -375,12 +375,10 @@ def _matcher(config: XCSFConfig):
 
 def _count_leavers(run: Run, leave: dict, s, s_next) -> None:
     """A continuing TCS step's member-steps and leavers: not matching, or not advocating the
-    re-selected action. Networks are evaluated as the step did (carried or, under the
-    "reset" ablation, fresh membranes)."""
-    cfg = run.config
+    re-selected action. Networks are evaluated from the membranes the step used
+    (`Kernels.evaluation_mem`)."""
     members = np.asarray(s.aset & s.pop.alive)
-    mem = s.mem if cfg.tcs_membranes == "persist" else run.kernels.fresh_mem(members.shape[0])
-    match = np.asarray(_matcher(cfg)(s.pop.net, s.obs, mem))
+    match = np.asarray(_matcher(run.config)(s.pop.net, s.obs, run.kernels.evaluation_mem(s)))
     leave["member_steps"] += int(members.sum())
     leave["no_match"] += int((members & ~match).sum())
     leave["action"] += int((members & match & ~np.asarray(s_next.aset)).sum())

@@ -419,6 +419,13 @@ class Kernels:
         """Evaluation state of a population at trial start (SPEC 2.7); None for the MLP."""
         return networks.initial_state(self.config.net, capacity, self.n_inputs, self.config)
 
+    def evaluation_mem(self, s: SeedState):
+        """The membranes a TCS step evaluates the new state from: those carried since trial
+        start (SPEC 2.7), or fresh ones under the `tcs_membranes="reset"` ablation."""
+        if self.config.tcs_membranes == "persist":
+            return s.mem
+        return self.fresh_mem(s.pop.capacity)
+
     def init(self, key: jax.Array, pop: Population) -> SeedState:
         """A seed's state at the start of its first (explore) trial."""
         key, k_reset = jax.random.split(key)
@@ -587,14 +594,14 @@ class Kernels:
     def _step_tcs(self, s: SeedState) -> tuple[SeedState, StepOut]:
         """One environment step of the TCS loop (SPEC §4).
 
-        The new state is evaluated once, with the membranes carried since trial start (fresh ones
-        under the `tcs_membranes="reset"` ablation). If a set
-        is in control it is resolved (`tcs.resolve`): continuing, it re-selects its action among
-        its members (`tcs.reselect`); dropping, a new [M] forms here (covering as needed), its
-        maxPA pays the dropped set e^(-rho t_i) maxPA at that set's s_A, and a new [A] takes
-        control. Only the members of a continuing set advance their membranes; forming [M]
-        evaluates (and advances) everyone. At the goal the set in control gets e^(-phi t_t) r at
-        its s_A. The GA runs, on the host, on both reinforced sets when exploring.
+        The new state is evaluated once, from `evaluation_mem` (the membranes carried since trial
+        start). If a set is in control it is resolved (`tcs.resolve`): continuing, it re-selects
+        its action among its members (`tcs.reselect`); dropping, a new [M] forms here (covering
+        as needed), its maxPA pays the dropped set e^(-rho t_i) maxPA at that set's s_A, and a
+        new [A] takes control. Only the members of a continuing set advance their membranes;
+        forming [M] evaluates (and advances) everyone. At the goal the set in control gets
+        e^(-phi t_t) r at its s_A. The GA runs, on the host, on both reinforced sets when
+        exploring.
         """
         cfg = self.config
         keys = jax.random.split(s.key, 9)
@@ -604,9 +611,7 @@ class Kernels:
         explore = s.mode == EXPLORE
         learn = s.mode != PROBE
 
-        # SPEC 2.7: membranes carried since trial start ("reset": fresh ones, an ablation).
-        mem_in = s.mem if cfg.tcs_membranes == "persist" else self.fresh_mem(pop.capacity)
-        high, mem_new = networks.evaluate(cfg.net, pop.net, x, mem_in, cfg)
+        high, mem_new = networks.evaluate(cfg.net, pop.net, x, self.evaluation_mem(s), cfg)
         match = pop.alive & networks.matches(high)
         act = self.table[networks.decode(high)]
         p = predict(pop.pred_w, x, cfg.x0)

@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import envs
 from envs.gridworld import GridParams
 from experiments import inspect_population
 from jaxlcs import networks, xcsf
@@ -159,7 +160,10 @@ def test_tcs_leavers_are_split_into_not_matching_and_not_advocating():
     s = SimpleNamespace(aset=members, pop=pop, obs=jnp.array([0.3, 0.6]), mem=None)
     s_next = SimpleNamespace(aset=jnp.zeros(pop.capacity, bool).at[0].set(True))
     leave = {"member_steps": 0, "no_match": 0, "action": 0}
-    inspect_population._count_leavers(SimpleNamespace(config=config), leave, s, s_next)
+    env, _ = envs.make("gridworld")
+    kernels = xcsf.Kernels(env, GridParams(), "gridworld", config, probes=False)
+    run = SimpleNamespace(config=config, kernels=kernels)
+    inspect_population._count_leavers(run, leave, s, s_next)
     assert leave == {"member_steps": 3, "no_match": 1, "action": 1}
 
 
