@@ -21,7 +21,9 @@ For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.f
   set over K explore trials (`set_profile`): the mean hidden-neuron count of the population, of
   each [A] as it forms, of the classifiers reinforced and of the parents the GA picks; the sets'
   sizes; under TCS, how often members leave a continuing set by not matching and by not
-  advocating the re-selected action (selection on network size);
+  advocating the re-selected action, and, step by step after formation, the re-selected
+  action's share of the members against a headcount-proportional choice's and the stayers'
+  size against the members' (selection on network size);
 - one greedy trial from the probe start (else an exploit start) on a copy of the seed's state: its
   length, whether it reached the goal, and, where the env knows its optimum (`optimal_steps`,
   the grids) and the run is not TCS, max PA against the optimal value V* = r * gamma^(n* - 1)
@@ -238,7 +240,7 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
     population.add(hidden, np.asarray(pop.num[seed_index]), np.asarray(pop.alive[seed_index]))
     formed, reinforced, parents = _Tally(), _Tally(), []
     ga_sets = {b: _Tally() for b in GA_SET_BINS}
-    leave = {"member_steps": 0, "no_match": 0, "action": 0}
+    leave = {"member_steps": 0, "no_match": 0, "action": 0, "choices": []}
     lives = _SetLives()
     for k in range(n_trials):
         for s, s_next, out in run.play_steps(seed_index, key=key + k, mode=xcsf.EXPLORE):
@@ -251,6 +253,7 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
             if fired.size == 1 and _one_set_reinforced(run, s, out):
                 ga_sets[_size_bin(rows.sum())].add(h, num, rows)
             is_formation = int(out.formations) > int(s.formations)
+            age = lives.age
             if run.config.tcs:
                 lives.step(s_next, is_formation, bool(out.done))
             if bool(out.done):
@@ -258,7 +261,7 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
             if is_formation:
                 formed.add(h, num, np.asarray(s_next.aset if run.config.tcs else s_next.prev_mask))
             if run.config.tcs and bool(s.chain) and int(out.reason) in tcs.CONTINUES:
-                _count_leavers(run, leave, s, s_next)
+                _count_leavers(run, leave, s, s_next, age)
     steps = leave["member_steps"]
     return {
         "trials": n_trials,
@@ -272,8 +275,29 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
         "leave_no_match": leave["no_match"] / steps if steps else float("nan"),
         "leave_action": leave["action"] / steps if steps else float("nan"),
         "ga_sets": {b: {"events": t.sets, "hidden": t.mean()} for b, t in ga_sets.items()},
+        "reselection_by_step": _reselections(leave["choices"], LIFE_STEPS),
         **lives.report(),
     }
+
+
+def _reselections(choices: list[tuple], steps: int) -> list[dict]:
+    """`_count_leavers`' re-selection records averaged by steps since formation, 1 to steps - 1:
+    how many, the re-selected action's mean share of the members, the mean share a
+    headcount-proportional choice would give, and the mean hidden shift of the stayers."""
+    rows = np.array(choices, float).reshape(-1, 4)
+    out = []
+    for age in range(1, steps):
+        at = rows[rows[:, 0] == age, 1:]
+        means = at.mean(axis=0) if len(at) else np.full(3, np.nan)
+        out.append(
+            {
+                "steps": len(at),
+                "chosen_share": float(means[0]),
+                "proportional_share": float(means[1]),
+                "hidden_shift": float(means[2]),
+            }
+        )
+    return out
 
 
 LIFE_STEPS = 8  # steps after formation over which `_SetLives` reports a set's shrinking
@@ -287,6 +311,11 @@ class _SetLives:
         self.steps = steps
         self.lives: list[list[tuple[int, float]]] = []
         self.current = None
+
+    @property
+    def age(self) -> int:
+        """Steps since the set being followed formed (0 when none is)."""
+        return 0 if self.current is None else len(self.current)
 
     def step(self, s_next, is_formation: bool, done: bool) -> None:
         if self.current is not None and (is_formation or done):
@@ -366,22 +395,37 @@ class _Tally:
 
 
 @functools.cache
-def _matcher(config: XCSFConfig):
-    """Jitted match bits of every network from given membranes (SPEC 2.6-2.7)."""
-    return jax.jit(
-        lambda net, x, mem: networks.matches(networks.evaluate(config.net, net, x, mem, config)[0])
-    )
+def _high_bits(config: XCSFConfig):
+    """Jitted high output bits [C, O] of every network from given membranes (SPEC 2.5-2.7)."""
+    return jax.jit(lambda net, x, mem: networks.evaluate(config.net, net, x, mem, config)[0])
 
 
-def _count_leavers(run: Run, leave: dict, s, s_next) -> None:
+def _count_leavers(run: Run, leave: dict, s, s_next, age: int = 0) -> None:
     """A continuing TCS step's member-steps and leavers: not matching, or not advocating the
     re-selected action. Networks are evaluated from the membranes the step used
-    (`Kernels.evaluation_mem`)."""
+    (`Kernels.evaluation_mem`).
+
+    Where the matching members advocate more than one action, the re-selection (SPEC 4.8) is
+    also recorded in ``leave["choices"]`` as (`age`: steps since the set formed, the re-selected
+    action's share of the matching members, the sum of their actions' squared shares, and the
+    mean hidden neurons of those who stay minus the matching members'), all over
+    macroclassifiers. The squared shares sum to the mean share a choice proportional to
+    headcount would pick, and such a choice would leave the mean hidden unchanged on average."""
     members = np.asarray(s.aset & s.pop.alive)
-    match = np.asarray(_matcher(run.config)(s.pop.net, s.obs, run.kernels.evaluation_mem(s)))
+    high = _high_bits(run.config)(s.pop.net, s.obs, run.kernels.evaluation_mem(s))
+    match = np.asarray(networks.matches(high))
     leave["member_steps"] += int(members.sum())
     leave["no_match"] += int((members & ~match).sum())
     leave["action"] += int((members & match & ~np.asarray(s_next.aset)).sum())
+    left = members & match
+    actions = np.asarray(networks.decode(high))[left]
+    stays = actions == int(s_next.action)
+    if np.unique(actions).size > 1 and stays.any():
+        share = np.bincount(actions) / actions.size
+        hidden = np.asarray(s.pop.net.node_alive)[left].sum(axis=-1)
+        shift = float(hidden[stays].mean() - hidden.mean())
+        chosen = float(share[int(s_next.action)])
+        leave["choices"].append((age, chosen, float(share @ share), shift))
 
 
 def inspect(run: Run, n_states: int = 256) -> list[dict]:
@@ -438,6 +482,17 @@ def _print_sets(seed: int, n_trials: int, sp: dict, tcs_run: bool) -> None:
         print(
             f"  leaving a continuing set per member-step: not matching "
             f"{sp['leave_no_match']:.3f}, not advocating the action {sp['leave_action']:.3f}"
+        )
+        sel = sp["reselection_by_step"]
+        print(
+            "  re-selection among several actions, k = 1.. steps after formation (steps seen "
+            + " ".join(str(r["steps"]) for r in sel)
+            + "): the chosen action's share of the members "
+            + " ".join(f"{r['chosen_share']:.2f}" for r in sel)
+            + ", headcount-proportional "
+            + " ".join(f"{r['proportional_share']:.2f}" for r in sel)
+            + "; stayers' hidden shift "
+            + " ".join(f"{r['hidden_shift']:+.2f}" for r in sel)
         )
 
 

@@ -130,6 +130,7 @@ def test_set_profile_reads_sets_and_parents_from_the_population(tmp_path, capsys
         assert profile[f"{stage}_hidden"] == 2.0, stage
     assert profile["formed_set_size"] >= 1 and profile["reinforced_set_size"] >= 1
     assert np.isnan(profile["leave_action"])  # no TCS sets to leave
+    assert all(r["steps"] == 0 for r in profile["reselection_by_step"])
     events = [v["events"] for v in profile["ga_sets"].values()]
     assert 0 < sum(events) <= profile["parents"] // 2  # one pair of parents per GA event
     assert all(v["hidden"] == 2.0 for v in profile["ga_sets"].values() if v["events"])
@@ -142,29 +143,48 @@ def test_set_profile_reads_sets_and_parents_from_the_population(tmp_path, capsys
         inspect_population.main([str(path), "--parent-trials", "-1"])
 
 
-def test_tcs_leavers_are_split_into_not_matching_and_not_advocating():
-    """Three members of a continuing set, MLPs without hidden neurons whose outputs are their
-    biases: A matches, B does not (don't-match neuron high), C matches. Only A stays, so B left by
-    not matching and C by not advocating the re-selected action."""
+def test_tcs_leavers_are_split_and_the_reselection_is_recorded():
+    """Four members of a continuing set, MLPs whose outputs are their biases (no enabled links):
+    A (2 hidden neurons) and D (none) match and advocate action 0 (H, H); B does not match
+    (don't-match neuron high); C (none) matches and advocates action 3 (L, L). Action 0 is
+    re-selected, so A and D stay, B left by not matching and C by not advocating it. Of the three
+    matching members, 2/3 advocate the chosen action; a headcount-proportional choice would pick
+    a share of (2/3)^2 + (1/3)^2 = 5/9 on average; the stayers' mean hidden (1) is 1/3 above the
+    matching members' (2/3)."""
     config = XCSFConfig(net="mlp", N=10, max_hidden=2, tcs=True)
     pop = empty(config, 2, 4)
     h = config.max_hidden
-    dont_match = np.array([-5.0, 5.0, -5.0], np.float32)  # A, B, C
-    bias = pop.net.bias.at[:3, h + 2].set(dont_match)
+    outputs = np.array(
+        [[5.0, 5.0, -5.0], [5.0, 5.0, 5.0], [-5.0, -5.0, -5.0], [5.0, 5.0, -5.0]], np.float32
+    )  # (out1, out2, don't match) biases of A, B, C, D
+    bias = pop.net.bias.at[:4, h:].set(outputs)
+    node_alive = pop.net.node_alive.at[:4].set(False).at[0].set(True)
     pop = pop.replace(
-        net=pop.net.replace(bias=bias, node_alive=pop.net.node_alive.at[:3].set(False)),
-        alive=pop.alive.at[:3].set(True),
-        num=pop.num.at[:3].set(1),
+        net=pop.net.replace(bias=bias, node_alive=node_alive),
+        alive=pop.alive.at[:4].set(True),
+        num=pop.num.at[:4].set(1),
     )
-    members = jnp.zeros(pop.capacity, bool).at[:3].set(True)
+    members = jnp.zeros(pop.capacity, bool).at[:4].set(True)
     s = SimpleNamespace(aset=members, pop=pop, obs=jnp.array([0.3, 0.6]), mem=None)
-    s_next = SimpleNamespace(aset=jnp.zeros(pop.capacity, bool).at[0].set(True))
-    leave = {"member_steps": 0, "no_match": 0, "action": 0}
+    stay = jnp.zeros(pop.capacity, bool).at[jnp.array([0, 3])].set(True)
+    s_next = SimpleNamespace(aset=stay, action=jnp.int32(0))
+    leave = {"member_steps": 0, "no_match": 0, "action": 0, "choices": []}
     env, _ = envs.make("gridworld")
     kernels = xcsf.Kernels(env, GridParams(), "gridworld", config, probes=False)
     run = SimpleNamespace(config=config, kernels=kernels)
-    inspect_population._count_leavers(run, leave, s, s_next)
-    assert leave == {"member_steps": 3, "no_match": 1, "action": 1}
+    inspect_population._count_leavers(run, leave, s, s_next, age=2)
+    (choice,) = leave.pop("choices")
+    assert leave == {"member_steps": 4, "no_match": 1, "action": 1}
+    assert choice[0] == 2
+    np.testing.assert_allclose(choice[1:], [2 / 3, 5 / 9, 1 / 3], rtol=1e-6)
+    by_step = inspect_population._reselections([choice, (2, 1.0, 0.5, 0.0)], steps=4)
+    assert [r["steps"] for r in by_step] == [0, 2, 0]
+    np.testing.assert_allclose(
+        [by_step[1][k] for k in ("chosen_share", "proportional_share", "hidden_shift")],
+        [(2 / 3 + 1) / 2, (5 / 9 + 0.5) / 2, 1 / 6],
+        rtol=1e-6,
+    )
+    assert np.isnan(by_step[0]["chosen_share"])
 
 
 def test_set_lives_follow_each_set_from_formation_to_its_end():
