@@ -133,6 +133,16 @@ READINGS = {
         "evaluation (an ablation)",
         tcs_only=True,
     ),
+    # SPEC 4.8: a continuing set re-selects its action on the per-action predictions; "member"
+    # is an ablation (a roulette over the members, so headcount counts), TCS scripts only.
+    "tcs_reselection": Reading(
+        "--reselection",
+        "action",
+        {"action": ("", {}), "member": ("-bymember", {"tcs_reselection": "member"})},
+        "TCS re-selection when exploring (SPEC 4.8): per-action predictions (default), member: "
+        "a roulette over the members on F x max(p, 0) (an ablation)",
+        tcs_only=True,
+    ),
 }
 
 

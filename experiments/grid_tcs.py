@@ -9,8 +9,10 @@ TCS with phi 0.45, rho 0.005, timeout 20 and the Sect. 7 parameters otherwise. S
 counts [M] formations (SPEC 4.10); an optimal probe takes n* moves in ceil(n*/20) = 2 formations
 (SPEC 5.2). The payoff's t_t counts [M] formations by default; `--time-base steps` counts discrete
 steps, `both` runs both (configurations "<net>" and "<net>-steps"); `--mutation-scale mu` adds
-"-mu" (SPEC 3.3 [A]), `--eps0 literal` "-eps0lit" (SPEC 8.1) and `--membranes reset` "-memreset"
-(an ablation of SPEC 2.7's persistent membranes; `experiments.common.READINGS`).
+"-mu" (SPEC 3.3 [A]), `--eps0 literal` "-eps0lit" (SPEC 8.1), `--membranes reset` "-memreset"
+(an ablation of SPEC 2.7's persistent membranes) and `--reselection member` "-bymember" (an
+ablation of SPEC 4.8: a continuing set explores by a roulette over its members rather than its
+actions; `experiments.common.READINGS`).
 Results, checkpoints and resumption as `experiments.driver`.
 """
 

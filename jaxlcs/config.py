@@ -16,6 +16,7 @@ TCS_TIME_BASES = ("formations", "steps")
 MERGE_ON = ("network", "genome")
 CONNECTION_SELECTION = ("per_link", "per_network")
 TCS_MEMBRANES = ("persist", "reset")
+TCS_RESELECTIONS = ("action", "member")
 
 
 def _check_range(name: str, value, lo, hi, lo_open=False, hi_open=False) -> None:
@@ -103,6 +104,11 @@ class XCSFConfig:
     # to measure what the carried spiking state does (no effect on the MLP, nor without TCS,
     # where every evaluation starts fresh anyway).
     tcs_membranes: str = "persist"
+    # SPEC 4.8: a continuing set's action is re-selected on the per-action fitness-weighted
+    # predictions ("action", the paper). "member" explores by a roulette over the members on
+    # F * max(p, 0) instead, so an action's chance grows with its advocates: an ablation, to
+    # measure what weighing actions rather than members does to the surviving networks.
+    tcs_reselection: str = "action"
 
     def __post_init__(self) -> None:
         if self.net not in NET_KINDS:
@@ -166,6 +172,10 @@ class XCSFConfig:
         if self.tcs_membranes not in TCS_MEMBRANES:
             raise ValueError(
                 f"tcs_membranes must be one of {TCS_MEMBRANES}, got {self.tcs_membranes!r}"
+            )
+        if self.tcs_reselection not in TCS_RESELECTIONS:
+            raise ValueError(
+                f"tcs_reselection must be one of {TCS_RESELECTIONS}, got {self.tcs_reselection!r}"
             )
 
     @property

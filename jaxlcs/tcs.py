@@ -71,10 +71,7 @@ def resolve(
     d_set = aset & ~match
     any_c = jnp.any(c_set)
     any_d = jnp.any(d_set)
-    w = jnp.where(aset, jnp.maximum(weight, 0.0), 0.0)
-    w = jnp.where(jnp.sum(w) > 0, w, aset.astype(w.dtype))
-    winner = jax.random.categorical(key, jnp.log(w))
-    winner_in_c = c_set[winner]
+    winner_in_c = c_set[_roulette(key, aset, weight)]
     force = jnp.asarray(force)
     timed_out = t_i >= timeout
     whole = ~any_c | timed_out | force  # D = [A]
@@ -90,6 +87,14 @@ def resolve(
     return Resolution(drop=drop, keep=keep, dropped=dropped, reason=reason)
 
 
+def _roulette(key: jax.Array, members: jax.Array, weight: jax.Array) -> jax.Array:
+    """Index of one of `members` [C] drawn with probability proportional to max(weight, 0),
+    uniformly if every such weight is 0."""
+    w = jnp.where(members, jnp.maximum(weight, 0.0), 0.0)
+    w = jnp.where(jnp.sum(w) > 0, w, members.astype(w.dtype))
+    return jax.random.categorical(key, jnp.log(w))
+
+
 def reselect(
     key: jax.Array,
     keep: jax.Array,
@@ -98,15 +103,27 @@ def reselect(
     fitness: jax.Array,
     n_actions: int,
     explore: jax.Array,
+    by: str = "action",
 ) -> tuple[jax.Array, jax.Array]:
     """The action of a continuing set whose members may now advocate different actions (SPEC 4.8).
 
     The per-action fitness-weighted predictions within `keep` choose it (roulette when exploring,
     argmax when exploiting, as `jaxlcs.xcsf.choose_action`); the members that do not advocate it
     leave the set without joining [D] (they get no update). Returns (action, new set mask).
+
+    `by="member"` (config.tcs_reselection, an ablation, not the paper) explores instead by a
+    roulette over the members on F * max(p, 0), the weight of SPEC 4.7, and takes the winner's
+    action, so an action's chance grows with how many members advocate it; exploiting is
+    unchanged. The paper's per-action roulette weighs an action advocated by one member as much
+    as one advocated by many.
     """
     pa, present = xcsf.prediction_array(p, fitness, keep, act, n_actions)
     action = xcsf.choose_action(key, pa, present, explore)
+    if by == "member":
+        by_member = act[_roulette(jax.random.fold_in(key, 1), keep, fitness * p)]
+        action = jnp.where(explore, by_member, action).astype(action.dtype)
+    elif by != "action":
+        raise ValueError(f"by must be 'action' or 'member', got {by!r}")
     return action, keep & (act == action)
 
 

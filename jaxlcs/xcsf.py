@@ -635,7 +635,9 @@ class Kernels:
         m_set = match & (act == m_action)
         # A continuing set re-selects its action among its members.
         keep = res.keep & pop.alive & ~born
-        c_action, c_set = tcs.reselect(k_sel, keep, act, p, pop.fitness, self.n_actions, explore)
+        c_action, c_set = tcs.reselect(
+            k_sel, keep, act, p, pop.fitness, self.n_actions, explore, cfg.tcs_reselection
+        )
         action = jnp.where(form, m_action, c_action)
         in_control = jnp.where(form, m_set, c_set)
         set_x = jnp.where(form, x, s.set_x)

@@ -120,9 +120,10 @@ def test_reading_options_combine_into_named_configurations():
     assert grid_nxcsf.reading_variants(defaults) == [("", {})]
 
 
-def test_membrane_ablation_is_offered_to_tcs_scripts_only():
-    """--membranes (SPEC 2.7 ablation) exists only where add_reading_options is told tcs=True, and
-    'reset' sets tcs_membranes under the '-memreset' suffix."""
+def test_tcs_ablations_are_offered_to_tcs_scripts_only():
+    """--membranes (SPEC 2.7 ablation) and --reselection (SPEC 4.8 ablation) exist only where
+    add_reading_options is told tcs=True; 'reset' sets tcs_membranes under the '-memreset'
+    suffix, 'member' tcs_reselection under '-bymember'."""
     plain = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
     grid_nxcsf.add_reading_options(plain)
     with pytest.raises(SystemExit):
@@ -131,3 +132,7 @@ def test_membrane_ablation_is_offered_to_tcs_scripts_only():
     grid_nxcsf.add_reading_options(ap, tcs=True)
     variants = dict(grid_nxcsf.reading_variants(ap.parse_args(["--membranes", "both"])))
     assert variants == {"": {}, "-memreset": {"tcs_membranes": "reset"}}
+    variants = dict(grid_nxcsf.reading_variants(ap.parse_args(["--reselection", "member"])))
+    assert variants == {"-bymember": {"tcs_reselection": "member"}}
+    with pytest.raises(SystemExit):
+        plain.parse_args(["--reselection", "member"])

@@ -55,6 +55,7 @@ def test_defaults_are_the_papers():
         ("timeout", 0),
         ("tcs_time_base", "seconds"),
         ("tcs_membranes", "forget"),
+        ("tcs_reselection", "majority"),
         ("eps0", float("nan")),
     ],
 )

@@ -111,6 +111,30 @@ def test_reselect_removes_non_advocates_exploit_and_explore():
     assert set(np.unique(np.asarray(acts)).tolist()) <= {0, 1}
 
 
+def test_reselect_by_member_weighs_each_advocate():
+    """The `tcs_reselection="member"` ablation explores by a roulette over the members on
+    F * max(p, 0): with two members advocating action 1 and one action 0, all at p = 10, it picks
+    action 0 a third of the time where the paper's per-action roulette (PA 10 each) picks it
+    half the time; exploiting, both take the greedy action."""
+    keep = _mask(0, 1, 2)
+    act = jnp.array([1, 1, 0, 0, 2, 3])
+    p = jnp.array([10.0, 10.0, 10.0, 500.0, 500.0, 500.0])  # 3..5 are not in the set
+    p_greedy = p.at[2].set(30.0)
+    fit = jnp.ones(6)
+    keys = jax.random.split(KEY, 4000)
+    for by, expected in (("action", 1 / 2), ("member", 1 / 3)):
+        acts = jax.vmap(
+            lambda k, by=by: tcs.reselect(k, keep, act, p, fit, 4, jnp.asarray(True), by)[0]
+        )(keys)
+        frac0 = float(np.mean(np.asarray(acts) == 0))
+        assert abs(frac0 - expected) < 4 * math.sqrt(expected * (1 - expected) / 4000), by
+        a, new = tcs.reselect(KEY, keep, act, p_greedy, fit, 4, jnp.asarray(False), by)
+        assert int(a) == 0, by  # PA(0) = 30 beats PA(1) = 10
+        np.testing.assert_array_equal(new, _mask(2))
+    with pytest.raises(ValueError, match="by"):
+        tcs.reselect(KEY, keep, act, p, fit, 4, jnp.asarray(True), "majority")
+
+
 # ------------------------------------------------------------------ payoff (eq. 7, SPEC 4.3, 4.4)
 
 
@@ -293,6 +317,26 @@ def test_continuing_set_reselects_its_action_and_drops_non_advocates_without_upd
     assert not bool(out.done)
     assert float(s.pop.exp[0]) == 0.0 and float(s.pop.exp[1]) == 0.0
     np.testing.assert_allclose(np.asarray(s.env_state.pos), [0.91, 0.95], atol=1e-6)
+
+
+def test_step_reselects_by_member_under_the_ablation():
+    """The step passes config.tcs_reselection to the re-selection. A set of four East
+    advocates with equal predictions, one of which turns North at x > 0.885: exploring, the
+    "member" ablation keeps East with probability 3/4 (the paper's per-action roulette: 1/2)."""
+    cfg = _cfg(tcs_reselection="member")
+    pop = _set_row(empty(cfg, 2, 4), 0, 1, n_above=0.885, pred=PRED)
+    for i in (1, 5, 6):
+        pop = _set_row(pop, i, 1, pred=PRED)
+    step, s0 = _start(cfg, pop, pos=(0.81, 0.90))
+    s0 = s0.replace(mode=jnp.asarray(xcsf.EXPLORE, jnp.int32))
+    trials, north = 400, 0
+    for i in range(trials):
+        s = s0.replace(key=jax.random.PRNGKey(i))
+        for _ in range(3):  # [M] at x = 0.81 (East: the others predict 0), 0.86, then 0.91
+            s, out = step(s)
+        assert int(out.reason) == tcs.CONTINUE_ALL
+        north += int(s.action) == 0
+    assert abs(north / trials - 1 / 4) < 4 * math.sqrt(3 / 16 / trials)
 
 
 # ------------------------------------------------------------------ membranes (SPEC 2.7, 4.1)
