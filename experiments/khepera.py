@@ -13,7 +13,8 @@ continuous tasks) is our reading [A], `--timeout` changes it. A bump ends the ac
 Besides `experiments.driver`'s results, the summary records how the action changed within trials:
 `recomputed` (a continuing [A] re-selected another action, SPEC 4.8) against `dont_match` (the
 set dropped because members stopped matching: [C] empty, or the roulette picked [D]); the paper
-reports 68% recomputed. `<out>/trajectory.png` draws one greedy trial of seed 0's final population.
+reports 68% recomputed. `<out>/trajectory.png` draws one greedy trial of each of the first four
+seeds' final populations (`trajectory_steps` in the summary: their lengths, seed by seed).
 """
 
 from __future__ import annotations
@@ -87,6 +88,9 @@ def switch_shares(counters: dict) -> dict:
     return out
 
 
+TRAJECTORY_SEEDS = 4  # seeds whose greedy trial trajectory.png draws (readable up to ~4 lines)
+
+
 def greedy_trajectory(run: Run, seed_index: int = 0, key: int = 0) -> np.ndarray:
     """(x, y) of the robot over one exploit trial of a seed's current population, [T, 2]
     (`Run.play_trial`: greedy actions on a copy of the seed's state, from a fresh start)."""
@@ -119,10 +123,13 @@ def main(argv: list[str] | None = None) -> dict:
     final_ckpt = out / "snn.final.ckpt"
     if final_ckpt.exists():
         run = Run.load(final_ckpt)
-        xy = greedy_trajectory(run)
-        plot_arena([xy], path=out / "trajectory.png", params=params)
-        entry["trajectory_steps"] = len(xy)
-        print(f"greedy trajectory: {len(xy)} control periods, picture in {out / 'trajectory.png'}")
+        seeds = range(min(TRAJECTORY_SEEDS, len(run.seeds)))
+        paths = [greedy_trajectory(run, i) for i in seeds]
+        labels = [f"seed {run.seeds[i]}" for i in seeds]
+        plot_arena(paths, path=out / "trajectory.png", params=params, labels=labels)
+        entry["trajectory_steps"] = [len(xy) for xy in paths]
+        lengths = ", ".join(f"{k} {len(xy)}" for k, xy in zip(labels, paths, strict=True))
+        print(f"greedy trajectories, control periods: {lengths}; picture: {out / 'trajectory.png'}")
     write_json(out / "summary.json", summary)
     return summary
 

@@ -15,10 +15,12 @@ def plot_arena(
     path: str | Path | None = None,
     ax=None,
     params: KheperaParams | None = None,
+    labels: Sequence[str] | None = None,
 ):
     """Draw walls, box, light, start and goal lines, and each trajectory [T, >=2] of (x, y, ...).
 
-    A single [T, >=2] array counts as one trajectory. Saves to `path` when given; returns the axes.
+    A single [T, >=2] array counts as one trajectory. `labels` name the trajectories in the legend
+    (default "trajectory i"). Saves to `path` when given; returns the axes.
     """
     from matplotlib.patches import Circle, Rectangle
 
@@ -42,9 +44,12 @@ def plot_arena(
         ax.plot(x, c - x, style, label=f"{name}: x + y = {c:g}")
     one = getattr(trajectories, "ndim", None) == 2
     arrays = [trajectories] if one else trajectories
+    if labels is not None and len(labels) != len(arrays):
+        raise ValueError(f"labels: {len(labels)} given for {len(arrays)} trajectories")
     for i, traj in enumerate(arrays):
         traj = np.asarray(traj)
-        (line,) = ax.plot(traj[:, 0], traj[:, 1], lw=1, label=f"trajectory {i}")
+        label = f"trajectory {i}" if labels is None else labels[i]
+        (line,) = ax.plot(traj[:, 0], traj[:, 1], lw=1, label=label)
         ax.add_patch(Circle(traj[0, :2], ROBOT_RADIUS, fc="none", ec=line.get_color()))
         ax.plot(*traj[-1, :2], "o", color=line.get_color(), ms=3)
     ax.set_xlim(-h - 0.05, h + 0.05)

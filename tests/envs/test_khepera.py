@@ -364,3 +364,7 @@ def test_plot_arena_writes_a_picture(tmp_path):
     ax = plot_arena([traj, traj[::-1]], path=tmp_path / "arena.png")
     assert (tmp_path / "arena.png").stat().st_size > 1000
     assert len(ax.lines) >= 5  # light, goal, start, two trajectories
+    ax = plot_arena([traj, traj[::-1]], labels=["seed 0", "seed 1"])
+    assert {"seed 0", "seed 1"} <= {t.get_text() for t in ax.get_legend().get_texts()}
+    with pytest.raises(ValueError, match="labels"):
+        plot_arena([traj, traj], labels=["seed 0"])

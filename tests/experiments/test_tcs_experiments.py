@@ -137,4 +137,5 @@ def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
         for k in ("recomputed", "dont_match", "recomputed_share")
     }
     assert (out / "trajectory.png").stat().st_size > 0
-    assert 1 <= entry["trajectory_steps"] <= 61
+    (steps,) = entry["trajectory_steps"]  # one seed, one greedy trial
+    assert 1 <= steps <= 61
