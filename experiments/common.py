@@ -94,13 +94,15 @@ def mean_std_text(values: Sequence[float]) -> str:
 class Reading:
     """An [A] choice of SPEC that an experiment can run side by side: each option maps to the
     suffix its configurations' names get ("" for the default) and the XCSFConfig overrides.
-    `tcs_only`: offered by the TCS scripts only (it changes nothing without TCS)."""
+    `tcs_only`: offered by the TCS scripts only (it changes nothing without TCS); `snn_only`:
+    applied to spiking configurations only (it changes nothing in an MLP)."""
 
     flag: str
     default: str
     options: dict
     help: str
     tcs_only: bool = False
+    snn_only: bool = False
 
 
 READINGS = {
@@ -143,6 +145,16 @@ READINGS = {
         "a roulette over the members on F x max(p, 0) (an ablation)",
         tcs_only=True,
     ),
+    # SPEC 2.4: inputs reach the hidden layer as the spikes of LIF input neurons; "current" is an
+    # ablation (the input values are the hidden neurons' input currents), spiking nets only.
+    "snn_input": Reading(
+        "--snn-input",
+        "neurons",
+        {"neurons": ("", {}), "current": ("-inputcurrent", {"snn_input": "current"})},
+        "spiking inputs (SPEC 2.4): LIF input neurons whose spikes drive the hidden layer "
+        "(default), current: the input values drive it directly (an ablation)",
+        snn_only=True,
+    ),
 }
 
 
@@ -163,12 +175,13 @@ def add_reading_options(ap: argparse.ArgumentParser, tcs: bool = False) -> None:
         )
 
 
-def reading_variants(args) -> list[tuple[str, dict]]:
+def reading_variants(args, net: str = "snn") -> list[tuple[str, dict]]:
     """(config-name suffix, XCSFConfig overrides) for every combination of the readings the
-    command line asked for, the default combination first."""
+    command line asked for, the default combination first. For an MLP `net` the `snn_only`
+    readings keep their defaults (their other options would only repeat the same run)."""
     variants = [("", {})]
     for dest, r in READINGS.items():
-        chosen = getattr(args, dest, r.default)
+        chosen = r.default if r.snn_only and net != "snn" else getattr(args, dest, r.default)
         keys = list(r.options) if chosen == "both" else [chosen]
         variants = [
             (suffix + r.options[k][0], {**over, **r.options[k][1]})

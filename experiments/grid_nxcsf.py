@@ -4,6 +4,7 @@
     python -m experiments.grid_nxcsf --paper --net both   # N = 20000, 20000 trials, 10 seeds
     python -m experiments.grid_nxcsf --quick --mutation-scale both  # both weight-step readings
     python -m experiments.grid_nxcsf --quick --eps0 both            # both eps0 readings (SPEC 8.1)
+    python -m experiments.grid_nxcsf --quick --snn-input both  # SPEC 2.4 and an input ablation
 
 Each network kind runs as one batched `jaxlcs.runner.Run` over all seeds. A run checkpoints to
 `<out>/<net>.ckpt` as it goes and resumes from there when restarted; a finished kind is stored in
@@ -61,8 +62,8 @@ def main(argv: list[str] | None = None) -> dict:
     max_hidden = args.max_hidden or profile["max_hidden"]
     specs = [
         driver.Spec(net + suffix, ENV, make_config(net, n, max_hidden, **overrides))
-        for suffix, overrides in reading_variants(args)
         for net in nets
+        for suffix, overrides in reading_variants(args, net)
     ]
     names = sorted(s.name for s in specs)
     return driver.run_profile("grid_nxcsf", args, PROFILES, specs, names, PAPER)

@@ -12,7 +12,10 @@ steps, `both` runs both (configurations "<net>" and "<net>-steps"); `--mutation-
 "-mu" (SPEC 3.3 [A]), `--eps0 literal` "-eps0lit" (SPEC 8.1), `--membranes reset` "-memreset"
 (an ablation of SPEC 2.7's persistent membranes) and `--reselection member` "-bymember" (an
 ablation of SPEC 4.8: a continuing set explores by a roulette over its members rather than its
-actions; `experiments.common.READINGS`).
+actions). `--snn-input current` "-inputcurrent" (an ablation of SPEC 2.4: the input values drive
+the spiking hidden layer directly instead of through input neurons, which from fresh membranes
+give one spike train for every input in [0.225, 0.701); spiking configurations only;
+`experiments.common.READINGS`).
 Results, checkpoints and resumption as `experiments.driver`.
 """
 
@@ -67,9 +70,9 @@ def main(argv: list[str] | None = None) -> dict:
     max_hidden = args.max_hidden or profile["max_hidden"]
     specs = [
         driver.Spec(config_name(net, b) + suffix, ENV, make_config(net, n, max_hidden, b, **kw))
-        for suffix, kw in reading_variants(args)
-        for b in bases
         for net in nets
+        for suffix, kw in reading_variants(args, net)
+        for b in bases
     ]
     names = sorted(s.name for s in specs)
     return driver.run_profile("grid_tcs", args, PROFILES, specs, names, PAPER)

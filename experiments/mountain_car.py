@@ -14,6 +14,11 @@ push in the direction of the velocity (`push_with_velocity`, which reaches the g
 start well inside the 200-step timeout, so one [M] per trial is possible). Per seed the summary's
 "policy" entry gives both mean step counts, the learner's [M] formations and single-[M] share,
 the share of its actions equal to the reference's in the same state, and its no-push share.
+
+The readings and ablations of `experiments.common.READINGS` are options here too, e.g.
+`--snn-input current` (configuration "snn-inputcurrent"): the input values drive the hidden
+layer directly, where SPEC 2.4's input neurons give one spike train from fresh membranes for
+every velocity in [-0.0385, 0.0281], so a fresh evaluation cannot see the velocity's sign there.
 """
 
 from __future__ import annotations
@@ -27,7 +32,13 @@ import numpy as np
 
 import envs
 from experiments import driver
-from experiments.common import experiment_parser, require_at_least, write_json
+from experiments.common import (
+    add_reading_options,
+    experiment_parser,
+    reading_variants,
+    require_at_least,
+    write_json,
+)
 from jaxlcs import xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
@@ -42,8 +53,8 @@ PAPER = {"neurons": {"snn": 1.65}, "connectivity": {"snn": 84.5}}
 TCS = {"phi": 0.45, "rho": 0.005, "timeout": 200}
 
 
-def make_config(n: int, max_hidden: int, net: str = "snn") -> XCSFConfig:
-    return XCSFConfig(net=net, N=n, max_hidden=max_hidden, tcs=True, **TCS)
+def make_config(n: int, max_hidden: int, net: str = "snn", **overrides) -> XCSFConfig:
+    return XCSFConfig(net=net, N=n, max_hidden=max_hidden, tcs=True, **TCS, **overrides)
 
 
 PUSH_LEFT, NO_PUSH, PUSH_RIGHT = 0, 1, 2  # the env's actions (envs/mountain_car.py)
@@ -125,15 +136,21 @@ def main(argv: list[str] | None = None) -> dict:
         dest="policy_starts",
         help="greedy trials per seed comparing the final policy with push-with-velocity (0: skip)",
     )
+    add_reading_options(ap, tcs=True)
     args = ap.parse_args(argv)
     require_at_least("--policy-starts", args.policy_starts, 0)
     name, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
-    specs = [driver.Spec(net, ENV, make_config(n, h, net)) for net in nets]
-    summary = driver.run_profile("mountain_car", args, PROFILES, specs, nets, PAPER)
+    specs = [
+        driver.Spec(net + suffix, ENV, make_config(n, h, net, **overrides))
+        for net in nets
+        for suffix, overrides in reading_variants(args, net)
+    ]
+    names = [s.name for s in specs]
+    summary = driver.run_profile("mountain_car", args, PROFILES, specs, names, PAPER)
     out = driver.results_folder("mountain_car", args, name)
-    for net in nets:
+    for net in names:
         final_ckpt = out / f"{net}.final.ckpt"
         if not args.policy_starts or not final_ckpt.exists():
             continue

@@ -17,6 +17,7 @@ MERGE_ON = ("network", "genome")
 CONNECTION_SELECTION = ("per_link", "per_network")
 TCS_MEMBRANES = ("persist", "reset")
 TCS_RESELECTIONS = ("action", "member")
+SNN_INPUTS = ("neurons", "current")
 
 
 def _check_range(name: str, value, lo, hi, lo_open=False, hi_open=False) -> None:
@@ -29,6 +30,12 @@ def _check_range(name: str, value, lo, hi, lo_open=False, hi_open=False) -> None
         left = "(" if lo_open else "["
         right = ")" if hi_open else "]"
         raise ValueError(f"{name} must be in {left}{lo}, {hi}{right}, got {value!r}")
+
+
+def _check_choice(name: str, value, allowed: tuple[str, ...]) -> None:
+    """Raise ValueError naming `name` unless value is one of `allowed`."""
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
 
 
 def _check_int(name: str, value, lo: int, hi: float = math.inf) -> None:
@@ -69,6 +76,12 @@ class XCSFConfig:
     snn_mthresh: float = 1.0
     window: int = 5
     high_spikes: int = 3
+    # SPEC 2.4: each input is the current of a LIF input neuron whose spikes drive the hidden
+    # layer ("neurons", the paper). From fresh membranes that neuron gives one spike train for
+    # every input in [0.225, 0.701): five trains cover [0, 1]. "current" feeds the input values
+    # to the hidden neurons as currents (weighted by the input links, every sub-step) and leaves
+    # the input membranes unused: an ablation, to measure what that quantisation costs.
+    snn_input: str = "neurons"
     # Topology (SPEC 2.1, 2.8, 3.4)
     initial_hidden: int = 1
     max_hidden: int = 16
@@ -111,8 +124,7 @@ class XCSFConfig:
     tcs_reselection: str = "action"
 
     def __post_init__(self) -> None:
-        if self.net not in NET_KINDS:
-            raise ValueError(f"net must be one of {NET_KINDS}, got {self.net!r}")
+        _check_choice("net", self.net, NET_KINDS)
         _check_int("N", self.N, 1)
         _check_range("beta", self.beta, 0.0, 1.0, lo_open=True)
         _check_range("eps0", self.eps0, 0.0, math.inf, lo_open=True)
@@ -134,6 +146,7 @@ class XCSFConfig:
         _check_range("snn_mthresh", self.snn_mthresh, 0.0, math.inf, lo_open=True)
         _check_int("window", self.window, 1, 64)
         _check_int("high_spikes", self.high_spikes, 1, self.window)
+        _check_choice("snn_input", self.snn_input, SNN_INPUTS)
         _check_int("max_hidden", self.max_hidden, 1, 256)
         _check_int("initial_hidden", self.initial_hidden, 1, self.max_hidden)
         _check_range("birth_link_p", self.birth_link_p, 0.0, 1.0)
@@ -144,39 +157,18 @@ class XCSFConfig:
             _check_range(f"rate_init_max[{name}]", v, 0.0, 1.0, lo_open=True)
         _check_range("rate_min", self.rate_min, 0.0, 1.0, lo_open=True)
         _check_range("mutation_size", self.mutation_size, 0.0, 2.0)
-        if self.mutation_distribution not in MUTATION_DISTRIBUTIONS:
-            raise ValueError(
-                f"mutation_distribution must be one of {MUTATION_DISTRIBUTIONS}, "
-                f"got {self.mutation_distribution!r}"
-            )
-        if self.mutation_scale not in MUTATION_SCALES:
-            raise ValueError(
-                f"mutation_scale must be one of {MUTATION_SCALES}, got {self.mutation_scale!r}"
-            )
-        if self.merge_on not in MERGE_ON:
-            raise ValueError(f"merge_on must be one of {MERGE_ON}, got {self.merge_on!r}")
-        if self.connection_selection not in CONNECTION_SELECTION:
-            raise ValueError(
-                f"connection_selection must be one of {CONNECTION_SELECTION}, "
-                f"got {self.connection_selection!r}"
-            )
+        _check_choice("mutation_distribution", self.mutation_distribution, MUTATION_DISTRIBUTIONS)
+        _check_choice("mutation_scale", self.mutation_scale, MUTATION_SCALES)
+        _check_choice("merge_on", self.merge_on, MERGE_ON)
+        _check_choice("connection_selection", self.connection_selection, CONNECTION_SELECTION)
         _check_int("cover_batch", self.cover_batch, 1, 1 << 16)
         _check_int("cover_max_tries", self.cover_max_tries, 1)
         _check_range("phi", self.phi, 0.0, math.inf)
         _check_range("rho", self.rho, 0.0, math.inf)
         _check_int("timeout", self.timeout, 1)
-        if self.tcs_time_base not in TCS_TIME_BASES:
-            raise ValueError(
-                f"tcs_time_base must be one of {TCS_TIME_BASES}, got {self.tcs_time_base!r}"
-            )
-        if self.tcs_membranes not in TCS_MEMBRANES:
-            raise ValueError(
-                f"tcs_membranes must be one of {TCS_MEMBRANES}, got {self.tcs_membranes!r}"
-            )
-        if self.tcs_reselection not in TCS_RESELECTIONS:
-            raise ValueError(
-                f"tcs_reselection must be one of {TCS_RESELECTIONS}, got {self.tcs_reselection!r}"
-            )
+        _check_choice("tcs_time_base", self.tcs_time_base, TCS_TIME_BASES)
+        _check_choice("tcs_membranes", self.tcs_membranes, TCS_MEMBRANES)
+        _check_choice("tcs_reselection", self.tcs_reselection, TCS_RESELECTIONS)
 
     @property
     def eps0_abs(self) -> float:

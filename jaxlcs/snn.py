@@ -66,6 +66,9 @@ class SNNParams:
     mthresh: jax.Array
     window: int = struct.field(pytree_node=False, default=5)
     high_spikes: int = struct.field(pytree_node=False, default=3)
+    # XCSFConfig.snn_input == "current": the input values drive the hidden neurons directly
+    # (weighted by the input links, every sub-step) instead of through LIF input neurons.
+    input_current: bool = struct.field(pytree_node=False, default=False)
 
     @classmethod
     def from_config(cls, config: XCSFConfig) -> SNNParams:
@@ -82,6 +85,7 @@ class SNNParams:
             mthresh=f32(config.snn_mthresh),
             window=config.window,
             high_spikes=config.high_spikes,
+            input_current=config.snn_input == "current",
         )
 
 
@@ -140,10 +144,14 @@ def step(
     n_hidden = alive.shape[-1]
     n_in = x.shape[-1]
     m_in, m_hid, m_out = jnp.split(state.membrane, [n_in, n_in + n_hidden])
-    s_in, m_in = lif(m_in, x, params)
+    if params.input_current:  # the inputs are currents; the input membranes stay as they are
+        drive = x.astype(jnp.float32)
+    else:
+        s_in, m_in = lif(m_in, x, params)
+        drive = s_in.astype(jnp.float32)
     # Inputs act in this sub-step, hidden spikes through the recurrent links one sub-step later.
     # A dead neuron never spikes, whatever the state says.
-    source = jnp.concatenate([s_in, state.hidden_spikes & alive]).astype(jnp.float32)
+    source = jnp.concatenate([drive, (state.hidden_spikes & alive).astype(jnp.float32)])
     s_hid, m_hid_new = lif(m_hid, w_eff[:n_hidden] @ source, params)
     s_hid = s_hid & alive
     m_hid = jnp.where(alive, m_hid_new, m_hid)
@@ -231,9 +239,12 @@ def _block_rollout(
         return _lif_packed(p_out, current, params)
 
     def hidden(p_in, p_hid):
-        p_in = _lif_packed(p_in, x, params)
-        spikes_in = (p_in == _SPIKED).astype(jnp.float32)
-        current = _matvec(w_t[:, :n_hidden, :n_in], spikes_in) + _matvec(
+        if params.input_current:  # the inputs drive the hidden neurons; p_in stays as it is
+            drive = x
+        else:
+            p_in = _lif_packed(p_in, x, params)
+            drive = (p_in == _SPIKED).astype(jnp.float32)
+        current = _matvec(w_t[:, :n_hidden, :n_in], drive) + _matvec(
             w_t[:, :n_hidden, n_in:], jnp.where(p_hid == _SPIKED, gain, 0.0)
         )
         return p_in, _lif_packed(p_hid, current, params, alive)

@@ -136,3 +136,16 @@ def test_tcs_ablations_are_offered_to_tcs_scripts_only():
     assert variants == {"-bymember": {"tcs_reselection": "member"}}
     with pytest.raises(SystemExit):
         plain.parse_args(["--reselection", "member"])
+
+
+def test_spiking_input_ablation_applies_to_spiking_configurations_only():
+    """--snn-input (SPEC 2.4 ablation) is offered without TCS too; 'current' sets snn_input under
+    the '-inputcurrent' suffix for a spiking net, and an MLP keeps the default alone."""
+    ap = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
+    grid_nxcsf.add_reading_options(ap)
+    args = ap.parse_args(["--snn-input", "both", "--mutation-scale", "both"])
+    snn = dict(grid_nxcsf.reading_variants(args, "snn"))
+    assert snn[""] == {} and snn["-inputcurrent"] == {"snn_input": "current"}
+    assert set(snn) == {"", "-inputcurrent", "-mu", "-mu-inputcurrent"}
+    assert set(dict(grid_nxcsf.reading_variants(args, "mlp"))) == {"", "-mu"}
+    assert grid_nxcsf.make_config("snn", 100, 4, **snn["-inputcurrent"]).snn_input == "current"

@@ -70,10 +70,13 @@ def test_small_step_tiny_run(tmp_path):
 
 def test_mountain_car_tiny_has_no_probes(tmp_path, capsys):
     out = tmp_path / "mc"
-    mountain_car.main([*TINY, "--out", str(out), "--policy-starts", "1"])
-    entry = _summary(out)["configs"]["snn"]
-    # The final policy against push-with-velocity from one start per seed.
-    assert len(entry["policy"]) == 2
+    mountain_car.main([*TINY, "--out", str(out), "--policy-starts", "1", "--snn-input", "both"])
+    configs = _summary(out)["configs"]
+    assert configs["snn-inputcurrent"]["config"]["snn_input"] == "current"
+    assert configs["snn"]["config"]["snn_input"] == "neurons"
+    entry = configs["snn"]
+    # The final policy against push-with-velocity from one start per seed, for each config.
+    assert len(entry["policy"]) == 2 and len(configs["snn-inputcurrent"]["policy"]) == 2
     for r in entry["policy"]:
         assert r["starts"] == 1 and r["formations"] >= 1
         assert 0 < r["reference_steps"] < 200 and 1 <= r["steps"] <= 1000

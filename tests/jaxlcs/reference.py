@@ -78,7 +78,16 @@ def lif_neuron(m: float, current: float, p: LIF) -> tuple[bool, float, float]:
 
 
 def snn_rollout(
-    weights, enabled, alive, sign, x, membrane, hidden_spikes, p: LIF, window: int
+    weights,
+    enabled,
+    alive,
+    sign,
+    x,
+    membrane,
+    hidden_spikes,
+    p: LIF,
+    window: int,
+    input_current: bool = False,
 ) -> RolloutResult:
     """Present x for `window` sub-steps to one spiking network (SPEC 2.3-2.5).
 
@@ -86,7 +95,9 @@ def snn_rollout(
     (current = this sub-step's input spikes plus last sub-step's hidden spikes, each times the
     link weight and the sign of the sending neuron), then each output (current = this sub-step's
     hidden spikes). `membrane` lists inputs, hidden, outputs; `hidden_spikes` are the spikes of the
-    sub-step before the first.
+    sub-step before the first. With `input_current` (XCSFConfig.snn_input = "current") there are
+    no input spikes: each input value times its link weight is current to the hidden neurons, and
+    the input membranes are left as they are.
     """
     n_in = len(x)
     n_hidden = len(alive)
@@ -99,10 +110,12 @@ def snn_rollout(
     margin = math.inf
 
     for _ in range(window):
-        s_in = [False] * n_in
-        for i in range(n_in):
-            s_in[i], m_in[i], gap = lif_neuron(m_in[i], float(x[i]), p)
-            margin = min(margin, gap)
+        drive = [float(v) for v in x]  # input_current: the values themselves
+        if not input_current:
+            for i in range(n_in):
+                spiked, m_in[i], gap = lif_neuron(m_in[i], float(x[i]), p)
+                drive[i] = 1.0 if spiked else 0.0
+                margin = min(margin, gap)
 
         s_hid = [False] * n_hidden
         for h in range(n_hidden):
@@ -110,8 +123,8 @@ def snn_rollout(
                 continue
             current = 0.0
             for i in range(n_in):
-                if enabled[h][i] and s_in[i]:
-                    current += float(weights[h][i])
+                if enabled[h][i]:
+                    current += float(weights[h][i]) * drive[i]
             for j in range(n_hidden):
                 if alive[j] and enabled[h][n_in + j] and prev_hidden[j]:
                     current += float(sign[j]) * float(weights[h][n_in + j])

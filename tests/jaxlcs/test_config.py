@@ -56,6 +56,7 @@ def test_defaults_are_the_papers():
         ("tcs_time_base", "seconds"),
         ("tcs_membranes", "forget"),
         ("tcs_reselection", "majority"),
+        ("snn_input", "spikes"),
         ("eps0", float("nan")),
     ],
 )

@@ -82,7 +82,9 @@ def draw_state(seed: int, n: int = C, max_hidden: int = H) -> snn.SNNState:
     return snn.SNNState(jnp.asarray(m, jnp.float32), jnp.asarray(spikes))
 
 
-def reference_rollouts(net: Networks, x, membrane, hidden_spikes, window: int):
+def reference_rollouts(
+    net: Networks, x, membrane, hidden_spikes, window: int, input_current: bool = False
+):
     """The reference on every classifier of `net` from states membrane [C, I+H+O], spikes [C, H]."""
     net = jax.tree.map(np.asarray, net)
     return [
@@ -96,14 +98,15 @@ def reference_rollouts(net: Networks, x, membrane, hidden_spikes, window: int):
             hidden_spikes[k],
             LIF,
             window,
+            input_current,
         )
         for k in range(net.weights.shape[0])
     ]
 
 
-def reference_from(net: Networks, x, state: snn.SNNState, window: int):
+def reference_from(net: Networks, x, state: snn.SNNState, window: int, input_current: bool = False):
     return reference_rollouts(
-        net, x, np.asarray(state.membrane), np.asarray(state.hidden_spikes), window
+        net, x, np.asarray(state.membrane), np.asarray(state.hidden_spikes), window, input_current
     )
 
 
@@ -182,6 +185,37 @@ def test_input_neuron_in_the_population_kernel(x, trajectory):
     assert sum(v == 0.0 for v in trajectory) == (1 if x == 0.0 else 3)
 
 
+def test_fresh_input_neurons_quantise_the_input():
+    # SPEC 2.4's input neuron from m = c_ini fires at sub-steps 1, 3, 5 for every constant
+    # I in [0.225, 0.701) (the hand derivation above, with reset to c = 0: 0.55-0.95 after a
+    # spike, over threshold one sub-step later), so no network can tell 0.3 from 0.6 in one fresh
+    # evaluation. Under snn_input = "current" the hidden neurons get the values themselves.
+    net = draw_networks(4, weight_scale=2.0)
+    fresh = snn.initial_state(C, N_IN, H, CONFIG.snn_c_ini)
+    low, high_x = jnp.array([0.3, 0.3], jnp.float32), jnp.array([0.6, 0.6], jnp.float32)
+    for input_current in (False, True):
+        params = PARAMS.replace(input_current=input_current)
+        a = evaluate(net, low, fresh, params, chunk=16)[1]
+        b = evaluate(net, high_x, fresh, params, chunk=16)[1]
+        same = (np.asarray(a) == np.asarray(b)).all(axis=1)
+        if input_current:
+            assert not same.all()  # some networks now respond to the difference
+        else:
+            assert same.all()
+
+
+def test_input_current_leaves_the_input_membranes():
+    net = draw_networks(5)
+    state = draw_state(5)
+    params = PARAMS.replace(input_current=True)
+    _, _, new = evaluate(net, jnp.array([0.9, 0.1], jnp.float32), state, params, chunk=16)
+    np.testing.assert_array_equal(
+        np.asarray(new.membrane[:, :N_IN]), np.asarray(state.membrane[:, :N_IN])
+    )
+    assert snn.SNNParams.from_config(CONFIG.replace(snn_input="current")).input_current
+    assert not PARAMS.input_current
+
+
 # --- parity with the reference ----------------------------------------------------------------
 
 
@@ -194,29 +228,31 @@ def test_input_neuron_in_the_population_kernel(x, trajectory):
     weight_scale=st.sampled_from([0.3, 1.0, 3.0]),
     fresh=st.booleans(),
     window=st.sampled_from([1, 5]),
+    input_current=st.booleans(),
 )
 def test_population_kernel_matches_reference(
-    seed, x, p_link, p_inhibitory, weight_scale, fresh, window
+    seed, x, p_link, p_inhibitory, weight_scale, fresh, window, input_current
 ):
     net = draw_networks(seed, p_link=p_link, p_inhibitory=p_inhibitory, weight_scale=weight_scale)
     state = snn.initial_state(C, N_IN, H, CONFIG.snn_c_ini) if fresh else draw_state(seed)
     x = jnp.asarray(x, jnp.float32)
-    params = PARAMS.replace(window=window)
+    params = PARAMS.replace(window=window, input_current=input_current)
     high, counts, new = evaluate(net, x, state, params, chunk=16)
-    refs = reference_from(net, x, state, window)
+    refs = reference_from(net, x, state, window, input_current)
     # Inputs like 0.7 put a membrane at 1 - 1e-8 (0.7 + a from c = 0): float32 cannot settle those.
     assume(np.mean([r.margin > MARGIN for r in refs]) >= 0.9)
     assert_matches_reference(refs, counts, new, high, params.high_spikes)
 
 
 @settings(max_examples=10, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1))
-def test_per_classifier_rollout_matches_reference(seed):
+@given(seed=st.integers(0, 2**31 - 1), input_current=st.booleans())
+def test_per_classifier_rollout_matches_reference(seed, input_current):
     net = draw_networks(seed)
     state = draw_state(seed)
     x = jnp.asarray(np.random.default_rng(seed).random(N_IN), jnp.float32)
-    counts, new = rollout_all(net, x, state, PARAMS)
-    refs = reference_from(net, x, state, PARAMS.window)
+    params = PARAMS.replace(input_current=input_current)
+    counts, new = rollout_all(net, x, state, params)
+    refs = reference_from(net, x, state, PARAMS.window, input_current)
     assume(np.mean([r.margin > MARGIN for r in refs]) >= 0.9)
     assert_matches_reference(refs, counts, new)
 
