@@ -25,6 +25,7 @@ import numpy as np
 from flax import struct
 
 from jaxlcs.config import XCSFConfig
+from jaxlcs.numerics import tree_sum
 
 N_OUTPUTS = 3
 DONT_MATCH = 2  # index of the don't-match output neuron (SPEC 1.2)
@@ -219,8 +220,8 @@ def population_stats(pop: Population, kind: str, n_inputs: int) -> dict[str, jax
     n_macro = jnp.sum(alive)
     denom = jnp.maximum(n_macro, 1).astype(jnp.float32)
 
-    def mean(v):
-        return jnp.sum(jnp.where(alive, v, 0.0)) / denom
+    def mean(v):  # tree_sum: the same figure whatever the batch of seeds (jaxlcs.numerics)
+        return tree_sum(jnp.where(alive, v, 0.0).astype(jnp.float32)) / denom
 
     legal = jnp.asarray(legal_links(kind, n_inputs, h))
     live = live_links(legal, pop.net.node_alive, n_inputs)

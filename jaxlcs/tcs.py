@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxlcs import xcsf  # module import: xcsf imports this module too
+from jaxlcs.numerics import decay
 
 
 @struct.dataclass
@@ -129,13 +130,13 @@ def reselect(
 
 def drop_payoff(max_pa: jax.Array, t_i: jax.Array, rho: float) -> jax.Array:
     """Payoff of a dropped set: e^(-rho t_i) maxPA of the next [M] (SPEC 4.3)."""
-    return jnp.exp(-rho * jnp.asarray(t_i, jnp.float32)) * max_pa
+    return decay(rho, t_i) * max_pa  # e^(-rho t_i), the same in any batch (jaxlcs.numerics)
 
 
 def goal_payoff(reward: jax.Array, t_t: jax.Array, phi: float) -> jax.Array:
     """Payoff of the set in control at the goal: e^(-phi t_t) r (SPEC 4.4); t_t counts discrete
     steps or [M] formations (config.tcs_time_base, SPEC 8.2)."""
-    return jnp.exp(-phi * jnp.asarray(t_t, jnp.float32)) * reward
+    return decay(phi, t_t) * reward
 
 
 def optimal_formations(opt_steps: jax.Array, timeout: int) -> jax.Array:

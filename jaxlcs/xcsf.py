@@ -15,6 +15,7 @@ from flax import struct
 
 from jaxlcs import networks, tcs
 from jaxlcs.config import XCSFConfig
+from jaxlcs.numerics import tree_sum
 from jaxlcs.population import Networks, Population, random_networks
 
 # SPEC 2.6: (out1, out2) codes (H,H)=0, (H,L)=1, (L,H)=2, (L,L)=3 -> environment action index.
@@ -70,8 +71,9 @@ def prediction_array(
 ) -> tuple[jax.Array, jax.Array]:
     """Fitness-weighted prediction array PA [A] and which actions have advocates [A] (SPEC 1.5)."""
     onehot = (act[:, None] == jnp.arange(n_actions)) & match[:, None]
-    num = jnp.sum(jnp.where(onehot, (p * fitness)[:, None], 0.0), axis=0)
-    den = jnp.sum(jnp.where(onehot, fitness[:, None], 0.0), axis=0)
+    # Float sums over the population by `tree_sum`, so a seed's result does not depend on the batch.
+    num = tree_sum(jnp.where(onehot, (p * fitness)[:, None], 0.0), axis=0)
+    den = tree_sum(jnp.where(onehot, fitness[:, None], 0.0), axis=0)
     present = jnp.any(onehot, axis=0)
     return jnp.where(den > 0, num / jnp.where(den > 0, den, 1.0), 0.0), present
 
@@ -126,7 +128,7 @@ def update_set(
         error < eps0, 1.0, config.alpha * jnp.power(jnp.maximum(error, eps0) / eps0, -config.nu)
     )
     kn = jnp.where(in_set, kappa * pop.num, 0.0)
-    total = jnp.sum(kn)
+    total = tree_sum(kn)
     rel = kn / jnp.where(total > 0, total, 1.0)
     fitness = jnp.where(in_set, pop.fitness + config.beta * (rel - pop.fitness), pop.fitness)
     return pop.replace(
@@ -138,7 +140,7 @@ def ga_due(pop: Population, in_set: jax.Array, t: jax.Array, theta_ga: float) ->
     """SPEC 1.12: t - (numerosity-weighted mean ts of the set) > theta_GA, for a non-empty set."""
     num = jnp.where(in_set, pop.num, 0).astype(pop.ts.dtype)
     total = jnp.sum(num)
-    mean_ts = jnp.sum(num * pop.ts) / jnp.where(total > 0, total, 1.0)
+    mean_ts = tree_sum(num * pop.ts) / jnp.where(total > 0, total, 1.0)
     return (total > 0) & (t - mean_ts > theta_ga)
 
 
@@ -157,7 +159,7 @@ def deletion_votes(pop: Population, config: XCSFConfig) -> jax.Array:
     """Deletion vote [C] (SPEC 1.16): as*num, times Fbar/(F/num) for experienced, unfit ones."""
     num = pop.num.astype(pop.fitness.dtype)
     total_num = jnp.sum(jnp.where(pop.alive, num, 0.0))
-    fbar = jnp.sum(jnp.where(pop.alive, pop.fitness, 0.0)) / jnp.maximum(total_num, 1.0)
+    fbar = tree_sum(jnp.where(pop.alive, pop.fitness, 0.0)) / jnp.maximum(total_num, 1.0)
     # A fitness of 0 gets a large finite vote, as in the host reference `ga.deletion_votes`.
     micro = jnp.maximum(pop.fitness / jnp.maximum(num, 1.0), jnp.finfo(jnp.float32).tiny)
     vote = pop.as_size * num
