@@ -10,6 +10,12 @@ outgoing spikes; inputs and outputs are excitatory; dead hidden neurons never sp
 membranes stay as they are. An evaluation presents the same input for `window` sub-steps and calls
 an output high if it spiked at least `high_spikes` times (SPEC 2.5).
 
+`SNNParams.input_current` (XCSFConfig.snn_input = "current", an ablation, not the paper) replaces
+the input neurons' spikes by the input values themselves: each hidden neuron then gets
+sum_i w_i x_i from the inputs at every sub-step, and the input membranes are left unused. From
+fresh membranes SPEC 2.4's input neuron gives one of five spike trains over [0, 1] (the same
+one for every input in [0.225, 0.701)), which the ablation measures (docs/findings.md).
+
 The state carried between evaluations (TCS keeps it within a trial, non-TCS starts each evaluation
 from `initial_state`; SPEC 2.7) is every membrane potential plus the hidden spikes of the last
 sub-step, which the first sub-step of the next evaluation receives through the recurrent links.
