@@ -150,17 +150,18 @@ def main(argv: list[str] | None = None) -> dict:
     names = [s.name for s in specs]
     summary = driver.run_profile("mountain_car", args, PROFILES, specs, names, PAPER)
     out = driver.results_folder("mountain_car", args, name)
-    for net in names:
-        final_ckpt = out / f"{net}.final.ckpt"
+    for config_name in names:
+        final_ckpt = out / f"{config_name}.final.ckpt"
         if not args.policy_starts or not final_ckpt.exists():
             continue
         run = Run.load(final_ckpt)
         reports = [policy_report(run, i, args.policy_starts) for i in range(len(run.seeds))]
-        summary["configs"][net]["policy"] = reports
+        summary["configs"][config_name]["policy"] = reports
         for seed, r in zip(run.seeds, reports, strict=True):
             print(
-                f"{net} seed {seed}, greedy from {r['starts']} starts: {r['steps']:.1f} steps "
-                f"(push-with-velocity {r['reference_steps']:.1f}), {r['formations']:.2f} [M], "
+                f"{config_name} seed {seed}, greedy from {r['starts']} starts: "
+                f"{r['steps']:.1f} steps (push-with-velocity {r['reference_steps']:.1f}), "
+                f"{r['formations']:.2f} [M], "
                 f"{r['single_formation_share']:.0%} in one [M], {r['agreement']:.0%} of actions "
                 f"as the reference, {r['no_push_share']:.0%} no push"
             )
