@@ -171,24 +171,28 @@ def deletion_votes(pop: Population, config: XCSFConfig) -> jax.Array:
 def delete_until_full(
     pop: Population, key: jax.Array, n_max: int, config: XCSFConfig
 ) -> Population:
-    """Delete micro-classifiers by roulette on the vote while sum(num) > N (SPEC 1.16)."""
+    """Delete micro-classifiers by roulette on the vote while sum(num) > N (SPEC 1.16).
+
+    Only numerosity and the alive mask change, so only they are loop carries: under `vmap` over
+    seeds the loop runs until every seed is done and selects each carry per seed at every
+    iteration, which need not touch the networks."""
 
     def over(carry):
-        p, _ = carry
-        return jnp.sum(p.num) > n_max
+        num, _, _ = carry
+        return jnp.sum(num) > n_max
 
     def delete_one(carry):
-        p, k = carry
+        num, alive, k = carry
         k, sub = jax.random.split(k)
-        votes = deletion_votes(p, config)
+        votes = deletion_votes(pop.replace(num=num, alive=alive), config)
         # A zero vote (as = 0) must still be deletable when it is all that is left.
-        w = jnp.where(jnp.sum(votes) > 0, votes, p.alive.astype(votes.dtype))
+        w = jnp.where(jnp.sum(votes) > 0, votes, alive.astype(votes.dtype))
         i = jax.random.categorical(sub, jnp.log(w))
-        num = p.num.at[i].add(-1)
-        return p.replace(num=num, alive=p.alive & (num > 0)), k
+        num = num.at[i].add(-1)
+        return num, alive & (num > 0), k
 
-    pop, _ = jax.lax.while_loop(over, delete_one, (pop, key))
-    return pop
+    num, alive, _ = jax.lax.while_loop(over, delete_one, (pop.num, pop.alive, key))
+    return pop.replace(num=num, alive=alive)
 
 
 def first_free(alive: jax.Array) -> jax.Array:
@@ -227,18 +231,34 @@ def write_row(
     )
 
 
+def identical(
+    net: Networks, rates: jax.Array | None, net_rows: Networks, rates_rows: jax.Array | None
+) -> jax.Array:
+    """[C, Q]: whether network c (and its rates, if given) equals row q, element for element
+    (SPEC 1.15; networks are kept canonical, so element-wise equality is network equality).
+
+    All Q rows are compared in one pass over the population, which costs about what one row
+    does: the comparison is bound by reading the population, not by the compares."""
+    pairs = list(zip(jax.tree.leaves(net), jax.tree.leaves(net_rows), strict=True))
+    if rates is not None:
+        pairs.append((rates, rates_rows))
+    eq = None
+    for a, r in pairs:
+        same = a[:, None] == r[None]
+        same = jnp.all(same.reshape(same.shape[:2] + (-1,)), axis=2)
+        eq = same if eq is None else eq & same
+    return eq
+
+
 def find_identical(pop: Population, net_row: Networks, rates_row: jax.Array | None) -> jax.Array:
     """Index of an alive classifier whose network (and rates, if given) equals the row, else -1
-    (SPEC 1.15). Networks are kept canonical, so element-wise equality is network equality."""
-
-    def same(a, r):
-        return jnp.all((a == r).reshape(a.shape[0], -1), axis=1)
-
-    eq = pop.alive
-    for a, r in zip(jax.tree.leaves(pop.net), jax.tree.leaves(net_row), strict=True):
-        eq = eq & same(a, r)
-    if rates_row is not None:
-        eq = eq & same(pop.rates, rates_row)
+    (SPEC 1.15)."""
+    rows = jax.tree.map(lambda a: a[None], net_row)
+    rates_rows = None if rates_row is None else rates_row[None]
+    eq = (
+        pop.alive
+        & identical(pop.net, None if rates_row is None else pop.rates, rows, rates_rows)[:, 0]
+    )
     return jnp.where(jnp.any(eq), jnp.argmax(eq), -1).astype(jnp.int32)
 
 
@@ -715,14 +735,23 @@ def insert_offspring(
     while sum(num) > N. Returns (pop, born) with born [C] the slots that now hold a new classifier.
     """
     n_events = valid.shape[0]
+    flat = jax.tree.map(lambda a: a.reshape((2 * n_events,) + a.shape[2:]), net_rows)
+    flat_rates = rates_rows.reshape(2 * n_events, -1) if merge_rates else None
+    # Equality with the population as it was and among the offspring, computed once. A slot
+    # written during this call holds offspring src[c], so its equality is that offspring's.
+    eq_pop = identical(pop.net, pop.rates if merge_rates else None, flat, flat_rates)
+    eq_off = identical(flat, flat_rates, flat, flat_rates)
+    src = jnp.full(pop.alive.shape, -1, jnp.int32)
     born = jnp.zeros_like(pop.alive)
+    cap = pop.capacity
     for e in range(n_events):
         for j in range(2):
-            row = jax.tree.map(lambda leaf, e=e, j=j: leaf[e, j], net_rows)
+            q = 2 * e + j
+            row = jax.tree.map(lambda leaf, q=q: leaf[q], flat)
             rates = rates_rows[e, j]
-            same = find_identical(pop, row, rates if merge_rates else None)
+            eq = pop.alive & jnp.where(src >= 0, eq_off[jnp.maximum(src, 0), q], eq_pop[:, q])
+            same = jnp.where(jnp.any(eq), jnp.argmax(eq), -1).astype(jnp.int32)
             ok = valid[e, j]
-            cap = pop.capacity
             pop = pop.replace(
                 num=pop.num.at[jnp.where(ok & (same >= 0), same, cap)].add(1, mode="drop")
             )
@@ -730,6 +759,7 @@ def insert_offspring(
             err, fit, as_size, ts = (params[e, j, k] for k in range(4))
             pop = write_row(pop, slot, row, rates, pred_w_rows[e, j], err, fit, as_size, ts)
             born = born.at[slot].set(True, mode="drop")
+            src = src.at[slot].set(q, mode="drop")
         key, sub = jax.random.split(key)
         pop = delete_until_full(pop, sub, config.N, config)
     return pop, born & pop.alive

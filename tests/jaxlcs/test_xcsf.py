@@ -191,6 +191,69 @@ def test_insert_offspring_merges_identical_and_inserts_new():
     assert float(out.ts[4]) == 5.0 and float(out.fitness[4]) == pytest.approx(0.001)
 
 
+def _insert_one_by_one(pop, key, net_rows, rates_rows, pred_w_rows, params, valid, cfg, merge):
+    """Reference for `insert_offspring`: every offspring compared afresh with the population as
+    it is at that moment (SPEC 1.15), then written, then deletion after each event's pair."""
+    born = jnp.zeros_like(pop.alive)
+    for e in range(valid.shape[0]):
+        for j in range(2):
+            row = jax.tree.map(lambda a, e=e, j=j: a[e, j], net_rows)
+            same = int(xcsf.find_identical(pop, row, rates_rows[e, j] if merge else None))
+            if not bool(valid[e, j]):
+                continue
+            if same >= 0:
+                pop = pop.replace(num=pop.num.at[same].add(1))
+                continue
+            slot = int(xcsf.first_free(pop.alive))
+            err, fit, as_size, ts = (params[e, j, k] for k in range(4))
+            pop = xcsf.write_row(
+                pop, slot, row, rates_rows[e, j], pred_w_rows[e, j], err, fit, as_size, ts
+            )
+            born = born.at[slot].set(True)
+        key, sub = jax.random.split(key)
+        pop = xcsf.delete_until_full(pop, sub, cfg.N, cfg)
+    return pop, born & pop.alive
+
+
+@pytest.mark.parametrize("merge_rates", [False, True])
+def test_insert_offspring_equals_comparing_each_offspring_afresh(merge_rates):
+    # Offspring that copy population members, copy each other (within and across events),
+    # differ by one weight, or are invalid, under deletion pressure (N = 6 with 6 alive), so
+    # slots freed by one event's deletions are reused by the next event's offspring.
+    cfg = XCSFConfig(net="snn", N=6)
+    for trial in range(6):
+        pop = _pop_with(6, cfg, seed=trial)
+        pop = pop.replace(exp=pop.exp.at[:6].set(30.0), fitness=pop.fitness.at[3].set(1e-4))
+        rng = np.random.default_rng(trial)
+        n_events = 3
+        src = rng.integers(0, 6, size=(n_events, 2))
+        net_rows = jax.tree.map(lambda a, src=src: a[jnp.asarray(src)], pop.net)
+        rates = pop.rates[jnp.asarray(src)]
+        w = np.array(net_rows.weights)
+        en = np.array(net_rows.enabled)
+        w[0, 1] = w[0, 0]  # the pair of event 0 are twins
+        en[0, 1] = en[0, 0]
+        rates = rates.at[0, 1].set(rates[0, 0])
+        w[1, 0, 0, 0] = 0.321  # a new network, copied by event 2's first offspring
+        en[1, 0, 0, 0] = True
+        w[2, 0], en[2, 0] = w[1, 0], en[1, 0]
+        rates = rates.at[2, 0].set(rates[1, 0])
+        if trial % 2:  # rates that differ: a merge only when rates do not count
+            rates = rates.at[2, 0, 0].multiply(1.5)
+        net_rows = net_rows.replace(weights=jnp.asarray(w), enabled=jnp.asarray(en))
+        pred_w = jnp.asarray(rng.normal(size=(n_events, 2, 3)), jnp.float32)
+        params = jnp.tile(jnp.array([0.0, 0.002, 2.0, 7.0]), (n_events, 2, 1))
+        valid = jnp.asarray(rng.random((n_events, 2)) < 0.85)
+        key = jax.random.PRNGKey(trial)
+        args = (key, net_rows, rates, pred_w, params, valid, cfg, merge_rates)
+        got, got_born = xcsf.insert_offspring(pop, *args)
+        want, want_born = _insert_one_by_one(pop, *args)
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_array_equal(np.asarray(got_born), np.asarray(want_born))
+        assert int(got.num.sum()) <= cfg.N
+
+
 def test_random_networks_respect_layout():
     for net in ("snn", "mlp"):
         cfg = XCSFConfig(net=net, N=10, initial_hidden=3, max_hidden=5, birth_link_p=0.5)
