@@ -5,7 +5,8 @@ Each environment step is one jitted, seed-vmapped call of `xcsf.Kernels.step` (m
 covering, action choice, reinforcement, the environment step and trial resets). What it returns to
 the host is small (per-seed flags and parent indices). Only when a GA fires does the host gather the
 parents' rows, mutate them with `jaxlcs.ga` (numpy, one Generator per seed) and send the offspring
-back to a second jitted call that merges or inserts them and deletes (SPEC 1.14-1.16).
+back to a second jitted call that merges or inserts them and deletes (SPEC 1.14-1.16), once per
+seed whose GA fired (on one device), so a seed's GA does not pay for the others' populations.
 
 Seeds finish their trial budget at different steps; a finished seed keeps stepping with the others
 (its results are already recorded and the host stops running its GA), so no whole-population
@@ -56,7 +57,8 @@ class _Compiled:
     init: object
     step: object
     gather: object
-    insert: object
+    insert: object  # every seed's insertion in one call (events or not)
+    insert_at: object  # one seed's, on the batched state
     stats: object
     step_one: object  # one seed's step, unbatched (`Run.play_trial`)
 
@@ -143,6 +145,12 @@ def _build(
         )
         return k.forget_born(s.replace(pop=pop), born)
 
+    def insert_at(state, seed, *rows):
+        # One seed's insertion on the batched state: its slice in, the result written back in
+        # place (the state is donated), so a GA event costs one seed's insertion, not S.
+        one = jax.tree.map(lambda a: a[seed], state)
+        return jax.tree.map(lambda a, b: a.at[seed].set(b), state, insert_one(one, *rows))
+
     jit = _per_seed(n_devices)
     return _Compiled(
         kernels=k,
@@ -150,6 +158,7 @@ def _build(
         step=jit(jax.vmap(k.step), donate_argnums=0),
         gather=jit(jax.vmap(gather_one)),
         insert=jit(jax.vmap(insert_one), donate_argnums=0),
+        insert_at=jax.jit(insert_at, donate_argnums=0),
         stats=jit(jax.vmap(lambda p: population_stats(p, config.net, k.n_inputs))),
         step_one=jax.jit(k.step),
     )
@@ -210,6 +219,7 @@ class Run:
             fns.stats,
         )
         self._step_one = fns.step_one
+        self._insert_at = fns.insert_at
         self.probes = self.kernels.probes
         self.n_inputs = env.obs_size
         self.total_trials = n_trials + (n_trials // 2 if self.probes else 0)
@@ -278,7 +288,8 @@ class Run:
         return ended
 
     def _run_ga(self, events: np.ndarray, parents: np.ndarray) -> None:
-        """Host GA (SPEC 3.1-3.5 via `jaxlcs.ga.mutate`), then one device insertion call."""
+        """Host GA (SPEC 3.1-3.5 via `jaxlcs.ga.mutate`), then the device insertion: one call per
+        seed with events on one device, one call for all seeds on several."""
         cfg = self.config
         rows = jax.device_get(self._gather(self.state.pop, jnp.asarray(parents)))
         t = np.asarray(jax.device_get(self.state.t))
@@ -311,7 +322,15 @@ class Run:
                 )
                 off_params[s, e, j] = (p["error"], p["fitness"], p["as_size"], p["ts"])
                 valid[s, e, j] = True
-        self.state = self._insert(self.state, off_net, off_rates, off_pred, off_params, valid)
+        rows = (off_net, off_rates, off_pred, off_params, valid)
+        if len(self.seeds) == 1 or self.devices > 1:
+            # One seed needs no slicing; with several devices each shard inserts for all of its
+            # seeds (events or not).
+            self.state = self._insert(self.state, *rows)
+            return
+        for s in np.flatnonzero(events.any(axis=1)):
+            seed_rows = jax.tree.map(lambda a, s=s: a[s], rows)
+            self.state = self._insert_at(self.state, np.int32(s), *seed_rows)
 
     def _record(self, ended: np.ndarray, out) -> None:
         stats = None

@@ -122,12 +122,15 @@ def test_step_kernels_do_not_recompile_after_warmup():
     run = _run(cfg, [0, 1], 40)
     while run.counters["ga_events"].sum() < 2:
         run.step()
-    sizes = (run._step._cache_size(), run._insert._cache_size(), run._gather._cache_size())
+    # With 2 seeds on one device, offspring go in one seed at a time (`_insert_at`); the call
+    # for all seeds at once (`_insert`) is for one seed or several devices.
+    kernels = (run._step, run._insert_at, run._gather, run._insert)
+    sizes = tuple(k._cache_size() for k in kernels)
     for _ in range(300):
         run.step()
     assert run.counters["ga_events"].sum() > 4
-    assert (run._step._cache_size(), run._insert._cache_size(), run._gather._cache_size()) == sizes
-    assert sizes == (1, 1, 1)
+    assert tuple(k._cache_size() for k in kernels) == sizes
+    assert sizes == (1, 1, 1, 0)
 
 
 @pytest.mark.parametrize("net", ["snn", "mlp"])
