@@ -16,7 +16,7 @@ from flax import struct
 from jaxlcs import networks, tcs
 from jaxlcs.config import XCSFConfig
 from jaxlcs.numerics import tree_sum
-from jaxlcs.population import Networks, Population, random_networks
+from jaxlcs.population import N_OUTPUTS, Networks, Population, random_networks
 
 # SPEC 2.6: (out1, out2) codes (H,H)=0, (H,L)=1, (L,H)=2, (L,L)=3 -> environment action index.
 DECODE_TABLES: dict[str, tuple[int, ...]] = {
@@ -54,6 +54,63 @@ def match_and_act(
     """Match mask [C] and advocated env action [C] on x (SPEC 1.2, 2.6)."""
     high = evaluate(net, x, config, x.shape[-1])
     return alive & networks.matches(high), table[networks.decode(high)]
+
+
+# The members of a TCS set in control are evaluated this many at a time, gathered from the
+# population: once its [M] has formed, a set is mostly a handful of classifiers (docs/findings.md).
+MEMBER_CHUNK = 64
+
+
+def evaluate_rows(
+    net: Networks,
+    x: jax.Array,
+    state,
+    rows: jax.Array,
+    config: XCSFConfig,
+    chunk: int = MEMBER_CHUNK,
+):
+    """`networks.evaluate` of the classifiers in `rows` [C] only, from `state`: they are
+    gathered `chunk` at a time, in as many rounds as they need (none for no rows). Returns (high
+    [C, 3], state): False and the given state where a classifier is not in `rows`."""
+    n = rows.shape[0]
+    count = jnp.sum(rows)
+    # Row indices first, then n (out of range: clipped when gathered, dropped when written).
+    order = jnp.nonzero(rows, size=n + chunk, fill_value=n)[0]
+
+    def cond(carry):
+        return carry[0] * chunk < count
+
+    def body(carry):
+        i, high, st = carry
+        idx = jax.lax.dynamic_slice_in_dim(order, i * chunk, chunk)
+        take = lambda a: jnp.take(a, idx, axis=0, mode="clip")  # noqa: E731
+        h, new = networks.evaluate(
+            config.net, jax.tree.map(take, net), x, jax.tree.map(take, st), config
+        )
+        put = lambda a, v: a.at[idx].set(v, mode="drop")  # noqa: E731
+        return i + 1, put(high, h), jax.tree.map(put, st, new)
+
+    init = (jnp.int32(0), jnp.zeros((n, N_OUTPUTS), bool), state)
+    _, high, state = jax.lax.while_loop(cond, body, init)
+    return high, state
+
+
+def evaluate_if(pred: jax.Array, net: Networks, x: jax.Array, state, config: XCSFConfig):
+    """`networks.evaluate` of everyone where `pred`, else (all False, `state`). A loop of at
+    most one round rather than a select: under `vmap` over seeds it runs only when some seed
+    needs it."""
+    n = net.node_alive.shape[0]
+
+    def cond(carry):
+        return (carry[0] == 0) & pred
+
+    def body(carry):
+        high, st = networks.evaluate(config.net, net, x, carry[2], config)
+        return jnp.int32(1), high, st
+
+    init = (jnp.int32(0), jnp.zeros((n, N_OUTPUTS), bool), state)
+    _, high, state = jax.lax.while_loop(cond, body, init)
+    return high, state
 
 
 # --------------------------------------------------------------------------------------------
@@ -613,17 +670,51 @@ class Kernels:
         )
         return new, out
 
+    def _evaluate_tcs(self, s: SeedState, aset: jax.Array, x: jax.Array, p: jax.Array, key):
+        """The evaluation of a TCS step and the resolution of the set in control (SPEC 4.5-4.7).
+
+        Returns (high [C, 3], resolution, membranes). Only evaluated networks advance: everyone
+        when a new [M] forms (no set in control, or it drops), else the members of [A]. The
+        spiking nets evaluate those members first (`evaluate_rows`), which is all the resolution
+        needs, and everyone only where [M] forms (`evaluate_if`): the same values at a fraction
+        of the LIF rollouts. The MLP evaluates everyone at once; its forward pass is cheap enough
+        that the members-first bookkeeping made it slower (1.13x at N = 1000)."""
+        cfg = self.config
+        pop = s.pop
+        mem0 = self.evaluation_mem(s)
+
+        def resolve(high):
+            match = aset & networks.matches(high)
+            weight = pop.fitness * p
+            return tcs.resolve(key, aset, match, weight, s.t_i, cfg.timeout, force=s.end_set)
+
+        if cfg.net != "snn":
+            high, mem_new = networks.evaluate(cfg.net, pop.net, x, mem0, cfg)
+            res = resolve(high)
+            evaluated = ~s.chain | res.drop | aset
+            mem = jax.tree.map(lambda n, o: jnp.where(_rows(evaluated, n), n, o), mem_new, s.mem)
+            return high, res, mem
+        high_a, mem_a = evaluate_rows(pop.net, x, mem0, aset, cfg)
+        res = resolve(high_a)
+        form = ~s.chain | res.drop
+        high_m, mem_m = evaluate_if(form, pop.net, x, mem0, cfg)
+
+        def pick(m, a, o):
+            return jnp.where(form, m, jnp.where(_rows(aset, a), a, o))
+
+        return jnp.where(form, high_m, high_a), res, jax.tree.map(pick, mem_m, mem_a, s.mem)
+
     def _step_tcs(self, s: SeedState) -> tuple[SeedState, StepOut]:
         """One environment step of the TCS loop (SPEC §4).
 
-        The new state is evaluated once, from `evaluation_mem` (the membranes carried since trial
-        start). If a set is in control it is resolved (`tcs.resolve`): continuing, it re-selects
-        its action among its members (`tcs.reselect`); dropping, a new [M] forms here (covering
-        as needed), its maxPA pays the dropped set e^(-rho t_i) maxPA at that set's s_A, and a
-        new [A] takes control. Only the members of a continuing set advance their membranes;
-        forming [M] evaluates (and advances) everyone. At the goal the set in control gets
-        e^(-phi t_t) r at its s_A. The GA runs, on the host, on both reinforced sets when
-        exploring.
+        The new state is evaluated from `evaluation_mem` (the membranes carried since trial
+        start; `_evaluate_tcs`). If a set is in control it is resolved (`tcs.resolve`):
+        continuing, it re-selects its action among its members (`tcs.reselect`); dropping, a new
+        [M] forms here (covering as needed), its maxPA pays the dropped set e^(-rho t_i) maxPA
+        at that set's s_A, and a new [A] takes control. Only the members of a continuing set
+        advance their membranes; forming [M] evaluates (and advances) everyone. At the goal the
+        set in control gets e^(-phi t_t) r at its s_A. The GA runs, on the host, on both
+        reinforced sets when exploring.
         """
         cfg = self.config
         keys = jax.random.split(s.key, 9)
@@ -633,18 +724,13 @@ class Kernels:
         explore = s.mode == EXPLORE
         learn = s.mode != PROBE
 
-        high, mem_new = networks.evaluate(cfg.net, pop.net, x, self.evaluation_mem(s), cfg)
-        match = pop.alive & networks.matches(high)
-        act = self.table[networks.decode(high)]
-        p = predict(pop.pred_w, x, cfg.x0)
-
         aset = s.aset & pop.alive
-        res = tcs.resolve(k_res, aset, match, pop.fitness * p, s.t_i, cfg.timeout, force=s.end_set)
+        p = predict(pop.pred_w, x, cfg.x0)
+        high, res, mem = self._evaluate_tcs(s, aset, x, p, k_res)
         form = ~s.chain | res.drop
         dropped = res.dropped & s.chain
-        # Only evaluated networks advance: everyone when [M] forms, else the members of [A].
-        evaluated = form | aset
-        mem = jax.tree.map(lambda n, o: jnp.where(_rows(evaluated, n), n, o), mem_new, s.mem)
+        match = pop.alive & networks.matches(high)
+        act = self.table[networks.decode(high)]
 
         # A new [M] where the set dropped (or none is in control): cover, PA, choose, [A].
         pop, match, act, cover_failed, born = cover(

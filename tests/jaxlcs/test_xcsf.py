@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlcs import ga, xcsf
+from jaxlcs import ga, networks, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import empty, legal_links, live_links, random_networks
 
@@ -266,3 +266,61 @@ def test_random_networks_respect_layout():
         assert np.all((r > 0) & (r <= 1))
         if net == "snn":
             assert np.all(np.asarray(nets.weights) >= 0)
+
+
+def _spiking_population_and_state(n: int, seed: int):
+    """n random spiking networks (3 of 5 hidden alive) and membranes advanced by one evaluation
+    on a random input, so that states differ between classifiers."""
+    cfg = XCSFConfig(net="snn", N=n, initial_hidden=3, max_hidden=5)
+    net, _ = random_networks(jax.random.PRNGKey(seed), n, cfg, 2)
+    state = networks.initial_state("snn", n, 2, cfg)
+    _, state = networks.evaluate("snn", net, jnp.array([0.4, 0.9]), state, cfg)
+    return cfg, net, state
+
+
+@pytest.mark.parametrize("n_rows", [0, 1, 7, 64, 150])
+def test_evaluate_rows_equals_evaluating_everyone_on_those_rows(n_rows):
+    # 150 rows take three rounds of MEMBER_CHUNK = 64; 0 rows take none.
+    cfg, net, state = _spiking_population_and_state(300, seed=n_rows)
+    rows = np.zeros(300, bool)
+    rows[np.random.default_rng(n_rows).choice(300, n_rows, replace=False)] = True
+    x = jnp.array([0.65, 0.15])
+    high, new = xcsf.evaluate_rows(net, x, state, jnp.asarray(rows), cfg)
+    full_high, full_new = networks.evaluate("snn", net, x, state, cfg)
+    np.testing.assert_array_equal(np.asarray(high)[rows], np.asarray(full_high)[rows])
+    assert not np.asarray(high)[~rows].any()
+    leaves = (jax.tree.leaves(t) for t in (new, full_new, state))
+    for a, b, old in zip(*leaves, strict=True):
+        np.testing.assert_array_equal(np.asarray(a)[rows], np.asarray(b)[rows])
+        np.testing.assert_array_equal(np.asarray(a)[~rows], np.asarray(old)[~rows])
+
+
+def test_evaluate_rows_and_evaluate_if_under_vmap_over_seeds():
+    # Seeds with different row counts (so different numbers of rounds) and one seed whose
+    # predicate is False: each seed gets its own result.
+    cfg, net, state = _spiking_population_and_state(200, seed=3)
+    nets = jax.tree.map(lambda a: jnp.stack([a, a[::-1]]), net)
+    states = jax.tree.map(lambda a: jnp.stack([a, a[::-1]]), state)
+    rows = jnp.zeros((2, 200), bool).at[0, :5].set(True).at[1, 10:140].set(True)
+    x = jnp.array([[0.3, 0.3], [0.8, 0.1]])
+    high, new = jax.vmap(lambda n, x, s, r: xcsf.evaluate_rows(n, x, s, r, cfg))(
+        nets, x, states, rows
+    )
+    pred = jnp.array([True, False])
+    high_if, new_if = jax.vmap(lambda p, n, x, s: xcsf.evaluate_if(p, n, x, s, cfg))(
+        pred, nets, x, states
+    )
+    for i in range(2):
+        one = jax.tree.map(lambda a, i=i: a[i], (nets, states))
+        r = np.asarray(rows[i])
+        h, st = networks.evaluate("snn", one[0], x[i], one[1], cfg)
+        np.testing.assert_array_equal(np.asarray(high[i])[r], np.asarray(h)[r])
+        np.testing.assert_array_equal(np.asarray(new.membrane[i])[r], np.asarray(st.membrane)[r])
+        if bool(pred[i]):
+            np.testing.assert_array_equal(np.asarray(high_if[i]), np.asarray(h))
+            np.testing.assert_array_equal(np.asarray(new_if.membrane[i]), np.asarray(st.membrane))
+        else:
+            assert not np.asarray(high_if[i]).any()
+            np.testing.assert_array_equal(
+                np.asarray(new_if.membrane[i]), np.asarray(one[1].membrane)
+            )
