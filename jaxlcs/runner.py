@@ -5,8 +5,9 @@ Each environment step is one jitted, seed-vmapped call of `xcsf.Kernels.step` (m
 covering, action choice, reinforcement, the environment step and trial resets). What it returns to
 the host is small (per-seed flags and parent indices). Only when a GA fires does the host gather the
 parents' rows, mutate them with `jaxlcs.ga` (numpy, one Generator per seed) and send the offspring
-back to a second jitted call that merges or inserts them and deletes (SPEC 1.14-1.16), once per
-seed whose GA fired (on one device), so a seed's GA does not pay for the others' populations.
+back to a second jitted call that merges or inserts them and deletes (SPEC 1.14-1.16): for every
+seed at once, or once per seed whose GA fired when those are few, so that one seed's GA does not
+pay for the others' populations.
 
 Seeds finish their trial budget at different steps; a finished seed keeps stepping with the others
 (its results are already recorded and the host stops running its GA), so no whole-population
@@ -57,8 +58,8 @@ class _Compiled:
     init: object
     step: object
     gather: object
-    insert: object  # every seed's insertion in one call (events or not)
-    insert_at: object  # one seed's, on the batched state
+    insert: object  # every seed's insertion in one call
+    insert_at: object  # one seed's (per device), on the batched state
     stats: object
     step_one: object  # one seed's step, unbatched (`Run.play_trial`)
 
@@ -146,10 +147,13 @@ def _build(
         return k.forget_born(s.replace(pop=pop), born)
 
     def insert_at(state, seed, *rows):
-        # One seed's insertion on the batched state: its slice in, the result written back in
+        # One seed's insertion on the (device's share of the) batched state: seed [1] its index
+        # there, rows [1, ...] its offspring. Its slice goes in and the result is written back in
         # place (the state is donated), so a GA event costs one seed's insertion, not S.
-        one = jax.tree.map(lambda a: a[seed], state)
-        return jax.tree.map(lambda a, b: a.at[seed].set(b), state, insert_one(one, *rows))
+        i = seed[0]
+        one = jax.tree.map(lambda a: a[i], state)
+        new = insert_one(one, *jax.tree.map(lambda a: a[0], rows))
+        return jax.tree.map(lambda a, b: a.at[i].set(b), state, new)
 
     jit = _per_seed(n_devices)
     return _Compiled(
@@ -158,7 +162,7 @@ def _build(
         step=jit(jax.vmap(k.step), donate_argnums=0),
         gather=jit(jax.vmap(gather_one)),
         insert=jit(jax.vmap(insert_one), donate_argnums=0),
-        insert_at=jax.jit(insert_at, donate_argnums=0),
+        insert_at=jit(insert_at, donate_argnums=0),
         stats=jit(jax.vmap(lambda p: population_stats(p, config.net, k.n_inputs))),
         step_one=jax.jit(k.step),
     )
@@ -220,6 +224,9 @@ class Run:
         )
         self._step_one = fns.step_one
         self._insert_at = fns.insert_at
+        # GA insertion: None picks per call (seed by seed when fewer than half of a device's
+        # seeds have events); True / False force one way. The results are the same.
+        self.insert_seed_by_seed: bool | None = None
         self.probes = self.kernels.probes
         self.n_inputs = env.obs_size
         self.total_trials = n_trials + (n_trials // 2 if self.probes else 0)
@@ -288,8 +295,9 @@ class Run:
         return ended
 
     def _run_ga(self, events: np.ndarray, parents: np.ndarray) -> None:
-        """Host GA (SPEC 3.1-3.5 via `jaxlcs.ga.mutate`), then the device insertion: one call per
-        seed with events on one device, one call for all seeds on several."""
+        """Host GA (SPEC 3.1-3.5 via `jaxlcs.ga.mutate`), then the device insertion: one call
+        for every seed, or, when few seeds have events, one call per seed with events (with
+        several devices, one such seed per device per call; `insert_seed_by_seed`)."""
         cfg = self.config
         rows = jax.device_get(self._gather(self.state.pop, jnp.asarray(parents)))
         t = np.asarray(jax.device_get(self.state.t))
@@ -323,14 +331,27 @@ class Run:
                 off_params[s, e, j] = (p["error"], p["fitness"], p["as_size"], p["ts"])
                 valid[s, e, j] = True
         rows = (off_net, off_rates, off_pred, off_params, valid)
-        if len(self.seeds) == 1 or self.devices > 1:
-            # One seed needs no slicing; with several devices each shard inserts for all of its
-            # seeds (events or not).
+        share = len(self.seeds) // self.devices
+        with_events = np.flatnonzero(events.any(axis=1))
+        queues = [with_events[with_events // share == d] for d in range(self.devices)]
+        rounds = max(len(q) for q in queues)
+        by_seed = self.insert_seed_by_seed
+        if by_seed is None:
+            # A call for one seed costs about two seeds' insertion (its slice goes in and out;
+            # measured at N = 2000 and 20000), a call for all costs one per seed.
+            by_seed = 2 * rounds < share
+        if not by_seed:
             self.state = self._insert(self.state, *rows)
             return
-        for s in np.flatnonzero(events.any(axis=1)):
-            seed_rows = jax.tree.map(lambda a, s=s: a[s], rows)
-            self.state = self._insert_at(self.state, np.int32(s), *seed_rows)
+        # One seed per device per call: each device inserts for its next seed with events, or
+        # for its first seed with every offspring invalid (which changes nothing) if it has none.
+        for r in range(rounds):
+            idle = np.array([r >= len(q) for q in queues])
+            seeds = np.array([d * share if idle[d] else q[r] for d, q in enumerate(queues)])
+            call_rows = jax.tree.map(lambda a, seeds=seeds: a[seeds], rows)
+            call_rows[-1][idle] = False  # valid: an idle device's call inserts nothing
+            local = (seeds % share).astype(np.int32)
+            self.state = self._insert_at(self.state, local, *call_rows)
 
     def _record(self, ended: np.ndarray, out) -> None:
         stats = None

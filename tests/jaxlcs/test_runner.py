@@ -122,15 +122,31 @@ def test_step_kernels_do_not_recompile_after_warmup():
     run = _run(cfg, [0, 1], 40)
     while run.counters["ga_events"].sum() < 2:
         run.step()
-    # With 2 seeds on one device, offspring go in one seed at a time (`_insert_at`); the call
-    # for all seeds at once (`_insert`) is for one seed or several devices.
-    kernels = (run._step, run._insert_at, run._gather, run._insert)
+    # Two seeds insert offspring in one call for both (`_insert`); the call per seed
+    # (`_insert_at`) only pays off from 3 seeds on.
+    kernels = (run._step, run._insert, run._gather, run._insert_at)
     sizes = tuple(k._cache_size() for k in kernels)
     for _ in range(300):
         run.step()
     assert run.counters["ga_events"].sum() > 4
     assert tuple(k._cache_size() for k in kernels) == sizes
     assert sizes == (1, 1, 1, 0)
+
+
+def test_offspring_inserted_seed_by_seed_equal_one_insertion_for_all():
+    cfg = _cfg("mlp", N=40)
+    runs = []
+    for by_seed in (True, False):
+        run = _run(cfg, [0, 1, 2, 3], 10)
+        run.insert_seed_by_seed = by_seed
+        run.run(progress=False)
+        runs.append(run)
+    by_seed, together = runs
+    assert by_seed._insert_at._cache_size() == 1  # it did go in seed by seed
+    assert by_seed.counters["ga_events"].min() > 0
+    for i in range(4):
+        assert _curves(by_seed, i) == _curves(together, i)
+    _assert_trees_equal(by_seed.state, together.state)
 
 
 @pytest.mark.parametrize("net", ["snn", "mlp"])
