@@ -7,14 +7,15 @@ What it measures, all in one run on this machine:
 
 1. Env steps per second (env steps x seeds / wall seconds) of `Run.step` in a loop on the grid
    world, SNN and MLP, N in {2000, 20000}, S in {1, 4, 16} seeds (--quick: three SNN ones).
-2. Where that time goes. `_step`, `_gather`, `_insert`, `_stats` and `_run_ga` of each `Run` are
-   wrapped by timers that block on their results, and `Run.step` itself is called unchanged:
-   host share = (total - step kernel) / total; the remainder is split into the GA's two small
-   kernels (gather, insert), its host work (`ga.mutate` and the loop around it, numpy) and the
-   rest (transfers, bookkeeping). Blocking on the insert kernel costs nothing extra: the next step
-   waits for its result anyway. GA events come in bursts and only in explore trials, so the few
-   steps timed of a large case may hold none: the host share is also given at the GA rate of the
-   longest-timed one-seed case (see `EngineCase.summary`), and the target is judged on the larger.
+2. Where that time goes. `_step`, `_gather`, `_insert`, `_insert_at`, `_stats` and `_run_ga` of
+   each `Run` are wrapped by timers that block on their results, and `Run.step` itself is called
+   unchanged: host share = (total - step kernel) / total; the remainder is split into the GA's
+   small kernels (gather; insert, per seed with events when S > 1), its host work (`ga.mutate`
+   and the loop around it, numpy) and the rest (transfers, bookkeeping). Blocking on the insert
+   kernel costs nothing extra: the next step waits for its result anyway. GA events come in
+   bursts and only in explore trials, so the few steps timed of a large case may hold none: the
+   host share is also given at the GA rate of the longest-timed one-seed case (see
+   `EngineCase.summary`), and the target is judged on the larger.
 3. One 5-step LIF rollout of N = 20000 classifiers (`networks.evaluate`, jitted, max_hidden 16,
    3 hidden neurons alive), beside the floor of reading its weights and link mask once, and the
    rollouts inside the engine's SNN step kernels (N = 2000 for 1 and 16 seeds).
@@ -125,7 +126,8 @@ class _Timed:
         return times
 
 
-TIMED = ("_step", "_gather", "_insert", "_stats", "_run_ga")
+TIMED = ("_step", "_gather", "_insert", "_insert_at", "_stats", "_run_ga")
+GA_KERNELS = ("_gather", "_insert", "_insert_at")  # gather the parents, insert the offspring
 
 
 def prefill(run: Run, key: jax.Array) -> None:
@@ -209,8 +211,8 @@ class EngineCase:
                 "wall_s": wall,
                 "cpu_s": time.process_time() - cpu0,
                 "step_kernel_s": sum(t["_step"]),
-                "gather_insert_s": sum(t["_gather"]) + sum(t["_insert"]),
-                "ga_host_s": sum(t["_run_ga"]) - sum(t["_gather"]) - sum(t["_insert"]),
+                "gather_insert_s": sum(sum(t[k]) for k in GA_KERNELS),
+                "ga_host_s": sum(t["_run_ga"]) - sum(sum(t[k]) for k in GA_KERNELS),
                 "stats_s": sum(t["_stats"]),
                 "ga_calls": len(t["_run_ga"]),
                 "ga_events": int(self.run.counters["ga_events"].sum()) - ga0,
