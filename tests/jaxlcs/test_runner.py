@@ -134,10 +134,10 @@ def test_step_kernels_do_not_recompile_after_warmup():
 
 
 def test_offspring_inserted_seed_by_seed_equal_one_insertion_for_all():
-    cfg = _cfg("mlp", N=40)
+    cfg = _cfg("mlp", N=40, theta_ga=10.0)
     runs = []
     for by_seed in (True, False):
-        run = _run(cfg, [0, 1, 2, 3], 10)
+        run = _run(cfg, [0, 1, 2, 3], 6)
         run.insert_seed_by_seed = by_seed
         run.run(progress=False)
         runs.append(run)

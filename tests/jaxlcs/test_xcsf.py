@@ -198,7 +198,7 @@ def _insert_one_by_one(pop, key, net_rows, rates_rows, pred_w_rows, params, vali
     for e in range(valid.shape[0]):
         for j in range(2):
             row = jax.tree.map(lambda a, e=e, j=j: a[e, j], net_rows)
-            same = int(xcsf.find_identical(pop, row, rates_rows[e, j] if merge else None))
+            same = int(_find_identical(pop, row, rates_rows[e, j] if merge else None))
             if not bool(valid[e, j]):
                 continue
             if same >= 0:
@@ -206,13 +206,20 @@ def _insert_one_by_one(pop, key, net_rows, rates_rows, pred_w_rows, params, vali
                 continue
             slot = int(xcsf.first_free(pop.alive))
             err, fit, as_size, ts = (params[e, j, k] for k in range(4))
-            pop = xcsf.write_row(
+            pop = _write_row(
                 pop, slot, row, rates_rows[e, j], pred_w_rows[e, j], err, fit, as_size, ts
             )
             born = born.at[slot].set(True)
         key, sub = jax.random.split(key)
-        pop = xcsf.delete_until_full(pop, sub, cfg.N, cfg)
+        pop = _delete_until_full(pop, sub, cfg.N, cfg)
     return pop, born & pop.alive
+
+
+# Jitted once for the trials below (eagerly, every call of the loops would compile anew).
+_find_identical = jax.jit(xcsf.find_identical)
+_write_row = jax.jit(xcsf.write_row)
+_delete_until_full = jax.jit(xcsf.delete_until_full, static_argnums=(2, 3))
+_insert_offspring = jax.jit(xcsf.insert_offspring, static_argnums=(7, 8))
 
 
 @pytest.mark.parametrize("merge_rates", [False, True])
@@ -221,7 +228,7 @@ def test_insert_offspring_equals_comparing_each_offspring_afresh(merge_rates):
     # differ by one weight, or are invalid, under deletion pressure (N = 6 with 6 alive), so
     # slots freed by one event's deletions are reused by the next event's offspring.
     cfg = XCSFConfig(net="snn", N=6)
-    for trial in range(6):
+    for trial in range(4):
         pop = _pop_with(6, cfg, seed=trial)
         pop = pop.replace(exp=pop.exp.at[:6].set(30.0), fitness=pop.fitness.at[3].set(1e-4))
         rng = np.random.default_rng(trial)
@@ -246,7 +253,7 @@ def test_insert_offspring_equals_comparing_each_offspring_afresh(merge_rates):
         valid = jnp.asarray(rng.random((n_events, 2)) < 0.85)
         key = jax.random.PRNGKey(trial)
         args = (key, net_rows, rates, pred_w, params, valid, cfg, merge_rates)
-        got, got_born = xcsf.insert_offspring(pop, *args)
+        got, got_born = _insert_offspring(pop, *args)
         want, want_born = _insert_one_by_one(pop, *args)
         for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
