@@ -182,7 +182,7 @@ def test_insert_offspring_merges_identical_and_inserts_new():
     pred_w = jnp.zeros((1, 2, 3))
     params = jnp.tile(jnp.array([0.0, 0.001, 1.0, 5.0]), (1, 2, 1))
     valid = jnp.ones((1, 2), bool)
-    out, born = xcsf.insert_offspring(
+    out, born = _insert_offspring(
         pop, jax.random.PRNGKey(0), net_rows, rates, pred_w, params, valid, cfg, False
     )
     np.testing.assert_array_equal(np.asarray(out.num)[:6], [1, 2, 1, 1, 1, 0])
