@@ -148,8 +148,8 @@ def _build(
 
     def insert_at(state, seed, *rows):
         # One seed's insertion on the (device's share of the) batched state: seed [1] its index
-        # there, rows [1, ...] its offspring. Its slice goes in and the result is written back in
-        # place (the state is donated), so a GA event costs one seed's insertion, not S.
+        # there, rows [1, ...] its offspring. Its slice goes in and the result is written back
+        # (the state is donated), which costs about two seeds' insertion, not S.
         i = seed[0]
         one = jax.tree.map(lambda a: a[i], state)
         new = insert_one(one, *jax.tree.map(lambda a: a[0], rows))
