@@ -214,26 +214,31 @@ except ValueError as e:
 # TCS: its state carries the most (membranes, the set in control); the XCS step is wrapped alike.
 # theta_ga as in test_seed_alone_equals_seed_in_batch's TCS case
 cfg = XCSFConfig(net="snn", N=60, max_hidden=4, cover_batch=64, tcs=True, theta_ga=5.0)
+# The third splits too and inserts GA offspring seed by seed, one seed per device per call.
 runs = [Run("gridworld", cfg, seeds=[3, 7], n_trials=6, env_params=GridParams(max_steps=40),
-            devices=d) for d in (1, 2)]
+            devices=d) for d in (1, 2, 2)]
+runs[2].insert_seed_by_seed = True
 for r in runs:
     r.run(progress=False)
 assert "seed" in str(runs[1].state.pop.alive.sharding)
-for c1, c2 in zip(runs[0].curves, runs[1].curves, strict=True):
-    for k in c1:
-        assert np.array_equal(c1[k], c2[k], equal_nan=True), k
+assert runs[2]._insert_at._cache_size() == 1
 assert runs[0].counters["ga_events"].sum() > 0
-for k in runs[0].counters:
-    assert np.array_equal(runs[0].counters[k], runs[1].counters[k])
-a, b = (jax.tree.leaves(jax.device_get(r.state)) for r in runs)
-assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+for other in runs[1:]:
+    for c1, c2 in zip(runs[0].curves, other.curves, strict=True):
+        for k in c1:
+            assert np.array_equal(c1[k], c2[k], equal_nan=True), k
+    for k in runs[0].counters:
+        assert np.array_equal(runs[0].counters[k], other.counters[k])
+    a, b = (jax.tree.leaves(jax.device_get(r.state)) for r in (runs[0], other))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 print("split ok")
 """
 
 
 def test_seeds_split_over_two_cpu_devices_give_the_one_device_results():
-    """Run(devices=2) in a process with two CPU devices: curves, counters and every state array
-    equal the one-device run's, bit for bit (spiking TCS)."""
+    """Run(devices=2) in a process with two CPU devices, also with seed-by-seed GA insertion:
+    curves, counters and every state array equal the one-device run's, bit for bit (spiking
+    TCS)."""
     env = {**os.environ, "JAX_NUM_CPU_DEVICES": "2"}
     root = Path(__file__).resolve().parents[2]
     out = subprocess.run(
