@@ -307,18 +307,6 @@ def identical(
     return eq
 
 
-def find_identical(pop: Population, net_row: Networks, rates_row: jax.Array | None) -> jax.Array:
-    """Index of an alive classifier whose network (and rates, if given) equals the row, else -1
-    (SPEC 1.15)."""
-    rows = jax.tree.map(lambda a: a[None], net_row)
-    rates_rows = None if rates_row is None else rates_row[None]
-    eq = (
-        pop.alive
-        & identical(pop.net, None if rates_row is None else pop.rates, rows, rates_rows)[:, 0]
-    )
-    return jnp.where(jnp.any(eq), jnp.argmax(eq), -1).astype(jnp.int32)
-
-
 def cover(
     pop: Population,
     key: jax.Array,

@@ -198,7 +198,7 @@ def _insert_one_by_one(pop, key, net_rows, rates_rows, pred_w_rows, params, vali
     for e in range(valid.shape[0]):
         for j in range(2):
             row = jax.tree.map(lambda a, e=e, j=j: a[e, j], net_rows)
-            same = int(_find_identical(pop, row, rates_rows[e, j] if merge else None))
+            same = _first_identical(pop, row, rates_rows[e, j] if merge else None)
             if not bool(valid[e, j]):
                 continue
             if same >= 0:
@@ -215,8 +215,17 @@ def _insert_one_by_one(pop, key, net_rows, rates_rows, pred_w_rows, params, vali
     return pop, born & pop.alive
 
 
+def _first_identical(pop, row, rates_row) -> int:
+    """The first alive classifier equal to the row element for element (numpy), else -1."""
+    eq = np.asarray(pop.alive).copy()
+    for a, r in zip(jax.tree.leaves(pop.net), jax.tree.leaves(row), strict=True):
+        eq &= np.all((np.asarray(a) == np.asarray(r)).reshape(eq.size, -1), axis=1)
+    if rates_row is not None:
+        eq &= np.all(np.asarray(pop.rates) == np.asarray(rates_row), axis=1)
+    return int(np.argmax(eq)) if eq.any() else -1
+
+
 # Jitted once for the trials below (eagerly, every call of the loops would compile anew).
-_find_identical = jax.jit(xcsf.find_identical)
 _write_row = jax.jit(xcsf.write_row)
 _delete_until_full = jax.jit(xcsf.delete_until_full, static_argnums=(2, 3))
 _insert_offspring = jax.jit(xcsf.insert_offspring, static_argnums=(7, 8))
