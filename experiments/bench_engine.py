@@ -5,11 +5,13 @@
 
 What it measures, all in one run on this machine:
 
-1. Env steps per second (env steps x seeds / wall seconds) of `Run.step` in a loop on the grid
+1. Env steps per second (env steps x seeds / wall seconds) of `Run.advance` in a loop (the loop
+   of `Run.run`: device calls of steps that end at a trial end or a GA event) on the grid
    world, SNN and MLP, N in {2000, 20000}, S in {1, 4, 16} seeds (--quick: three SNN ones).
-2. Where that time goes. `_step`, `_gather`, `_insert`, `_insert_at`, `_stats` and `_run_ga` of
-   each `Run` are wrapped by timers that block on their results, and `Run.step` itself is called
-   unchanged: host share = (total - step kernel) / total; the remainder is split into the GA's
+2. Where that time goes. `_advance` (the step kernel), `_gather`, `_insert`, `_insert_at`, `_stats`
+   and `_run_ga` of each `Run` are wrapped by timers that block on their results, and
+   `Run.advance` itself is called unchanged: host share = (total - step kernel) / total; the
+   remainder is split into the GA's
    small kernels (gather; insert, per seed with events when S > 1), its host work (`ga.mutate`
    and the loop around it, numpy) and the rest (transfers, bookkeeping). Blocking on the insert
    kernel costs nothing extra: the next step waits for its result anyway. GA events come in
@@ -126,7 +128,7 @@ class _Timed:
         return times
 
 
-TIMED = ("_step", "_gather", "_insert", "_insert_at", "_stats", "_run_ga")
+TIMED = ("_advance", "_gather", "_insert", "_insert_at", "_stats", "_run_ga")
 GA_KERNELS = ("_gather", "_insert", "_insert_at")  # gather the parents, insert the offspring
 
 
@@ -183,10 +185,9 @@ class EngineCase:
         start = time.perf_counter()
         self.run.step()
         compile_s = time.perf_counter() - start
-        steps = 1
-        while steps < min_steps or len(self.timers["_run_ga"].times) < 2:
-            self.run.step()
-            steps += 1
+        while self.run.steps_taken < min_steps or len(self.timers["_run_ga"].times) < 2:
+            self.run.advance()
+        steps = self.run.steps_taken
         self.run._stats(self.run.state.pop)  # compiled here, not in a timed block
         self.ga_call_s = self.timers["_run_ga"].times[1:]
         for t in self.timers.values():
@@ -194,23 +195,25 @@ class EngineCase:
         return {"compile_s": compile_s, "steps": steps, "s": time.perf_counter() - start}
 
     def block(self, seconds: float) -> None:
-        """Step for at least `seconds` (and 2 steps); record where the time went."""
+        """Advance for at least `seconds` (and 2 calls); record where the time went."""
         ga0 = int(self.run.counters["ga_events"].sum())
-        steps = 0
+        steps0, calls = self.run.steps_taken, 0
         cpu0, start = time.process_time(), time.perf_counter()
-        while steps < 2 or time.perf_counter() - start < seconds:
-            self.run.step()
-            steps += 1
+        while calls < 2 or time.perf_counter() - start < seconds:
+            self.run.advance()
+            calls += 1
         wall = time.perf_counter() - start
+        steps = self.run.steps_taken - steps0
         t = {name: timer.take() for name, timer in self.timers.items()}
         self.ga_call_s += t["_run_ga"]
         self.blocks.append(
             {
                 "steps": steps,
+                "calls": calls,
                 "env_steps": steps * self.n_seeds,
                 "wall_s": wall,
                 "cpu_s": time.process_time() - cpu0,
-                "step_kernel_s": sum(t["_step"]),
+                "step_kernel_s": sum(t["_advance"]),
                 "gather_insert_s": sum(sum(t[k]) for k in GA_KERNELS),
                 "ga_host_s": sum(t["_run_ga"]) - sum(sum(t[k]) for k in GA_KERNELS),
                 "stats_s": sum(t["_stats"]),

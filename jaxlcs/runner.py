@@ -1,13 +1,16 @@
 """Host side of a run: S seeds of N-XCSF stepped together, the GA's mutation on the host, curves,
 checkpoints.
 
-Each environment step is one jitted, seed-vmapped call of `xcsf.Kernels.step` (matching with
-covering, action choice, reinforcement, the environment step and trial resets). What it returns to
-the host is small (per-seed flags and parent indices). Only when a GA fires does the host gather the
-parents' rows, mutate them with `jaxlcs.ga` (numpy, one Generator per seed) and send the offspring
-back to a second jitted call that merges or inserts them and deletes (SPEC 1.14-1.16): for every
-seed at once, or once per seed whose GA fired when those are few, so that one seed's GA does not
-pay for the others' populations.
+Steps run in a device loop: one jitted call (`Run.advance`) steps every seed (a seed-vmapped
+`xcsf.Kernels.step`: matching with covering, action choice, reinforcement, the environment step and
+trial resets) until an active seed's trial ends or its GA fires, or for `Run.steps_per_call` steps.
+What it returns to the host is small (the counters of its steps, and the last step's per-seed flags
+and parent indices, packed into one array). Only when a GA fires does the host gather the parents'
+rows, mutate them with `jaxlcs.ga` (numpy, one Generator per seed) and send the offspring back to a
+second jitted call that merges or inserts them and deletes (SPEC 1.14-1.16): for every seed at
+once, or once per seed whose GA fired when those are few, so that one seed's GA does not pay for
+the others' populations. The host's work thus comes after the same steps as in a step-by-step
+loop, and the results do not depend on how many steps a call makes.
 
 Seeds finish their trial budget at different steps; a finished seed keeps stepping with the others
 (its results are already recorded and the host stops running its GA), so no whole-population
@@ -53,10 +56,69 @@ def _host_rng(seed: int) -> np.random.Generator:
 
 
 @dataclasses.dataclass(frozen=True)
+class _OutLayout:
+    """How the last step's `xcsf.StepOut` of an `advance` call travels to the host: its fields,
+    all integer or bool, packed into one int32 row per seed on device, unpacked on the host."""
+
+    treedef: object
+    shapes: tuple
+    dtypes: tuple
+
+    @classmethod
+    def of(cls, out_spec) -> _OutLayout:
+        leaves, treedef = jax.tree.flatten(out_spec)
+        for leaf in leaves:
+            if not (jnp.issubdtype(leaf.dtype, jnp.integer) or leaf.dtype == jnp.bool_):
+                raise TypeError(f"StepOut fields must be integer or bool, got {leaf.dtype}")
+        return cls(treedef, tuple(x.shape for x in leaves), tuple(x.dtype for x in leaves))
+
+    @property
+    def size(self) -> int:
+        return sum(int(np.prod(shape)) for shape in self.shapes)
+
+    def pack(self, out) -> jax.Array:
+        """One seed's StepOut -> [size] int32 (device side)."""
+        return jnp.concatenate([jnp.ravel(a).astype(jnp.int32) for a in jax.tree.leaves(out)])
+
+    def unpack(self, packed: np.ndarray):
+        """[S, size] packed rows -> StepOut of numpy arrays with a leading seed axis (host)."""
+        sizes = [int(np.prod(shape)) for shape in self.shapes]
+        parts = np.split(packed, np.cumsum(sizes)[:-1], axis=1)
+        leaves = [
+            p.reshape(packed.shape[:1] + shape).astype(dtype)
+            for p, shape, dtype in zip(parts, self.shapes, self.dtypes, strict=True)
+        ]
+        return jax.tree.unflatten(self.treedef, leaves)
+
+
+def step_counter_names(config: XCSFConfig) -> list[str]:
+    """The per-step counters `advance` sums on device, in the column order of `_step_counts`."""
+    names = ["cover_failures"]
+    if config.tcs:
+        # Each TCS counter once over all trials and once over exploit trials only
+        # ("exploit_<name>"): the switch shares of the paper's robot run (Sect. 9) are about
+        # what the learnt policy does, which explore trials' roulette choices blur.
+        per_step = [*tcs.REASONS, "action_switches"]
+        names += per_step + [f"exploit_{n}" for n in per_step]
+    return names
+
+
+def _step_counts(out, active: jax.Array, config: XCSFConfig) -> jax.Array:
+    """[S, len(step_counter_names)] int32: this step's counts of the seeds that are `active`."""
+    cols = [out.cover_failed]
+    if config.tcs:
+        per_step = [out.reason == i for i in range(len(tcs.REASONS))] + [out.switched]
+        exploit = out.mode == xcsf.EXPLOIT
+        cols += per_step + [c & exploit for c in per_step]
+    return (jnp.stack(cols, axis=-1) & active[:, None]).astype(jnp.int32)
+
+
+@dataclasses.dataclass(frozen=True)
 class _Compiled:
     kernels: xcsf.Kernels
     init: object
-    step: object
+    advance: object  # (state, active, max_steps) -> (state, packed StepOut, counts, steps)
+    out_layout: _OutLayout
     gather: object
     insert: object  # every seed's insertion in one call
     insert_at: object  # one seed's (per device), on the batched state
@@ -94,17 +156,22 @@ def device_count(n_seeds: int, devices: int | None = None) -> int:
     return devices
 
 
+_SEED = jax.sharding.PartitionSpec("seed")
+_SHARED = jax.sharding.PartitionSpec()
+
+
 def _per_seed(n_devices: int):
     """`jit(f)` for a seed-vmapped f; with several devices, each runs f on its share of the seeds
-    (`shard_map` over the leading seed axis of every argument and result)."""
+    (`shard_map` over the leading seed axis of every argument and result, unless `in_specs` /
+    `out_specs` say which are shared)."""
     if n_devices == 1:
-        return lambda f, **kw: jax.jit(f, **kw)
+        return lambda f, in_specs=_SEED, out_specs=_SEED, **kw: jax.jit(f, **kw)
     mesh = jax.sharding.Mesh(np.array(jax.devices()[:n_devices]), ("seed",))
-    spec = jax.sharding.PartitionSpec("seed")
 
-    def wrap(f, **kw):
+    def wrap(f, in_specs=_SEED, out_specs=_SEED, **kw):
         return jax.jit(
-            jax.shard_map(f, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False), **kw
+            jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False),
+            **kw,
         )
 
     return wrap
@@ -155,11 +222,49 @@ def _build(
         new = insert_one(one, *jax.tree.map(lambda a: a[0], rows))
         return jax.tree.map(lambda a, b: a.at[i].set(b), state, new)
 
+    one_seed = jax.eval_shape(init_one, jax.random.PRNGKey(0))
+    layout = _OutLayout.of(jax.eval_shape(k.step, one_seed)[1])
+    n_counts = len(step_counter_names(config))
+
+    def advance(state, active, max_steps):
+        # Steps of every seed (vmapped) in a device loop, until an active seed's trial ends or
+        # its GA fires (the host's turn: SPEC's GA comes before the next step) or max_steps.
+        # One call costs ~0.7-0.9 ms of dispatch and runtime beside a step that costs 0.1-0.3 ms
+        # at N = 100-300 (docs in `Run.advance`). With several devices they stop together.
+        def cond(c):
+            return (c[0] < max_steps) & ~c[1]
+
+        def body(c):
+            i, _, s, counts, _ = c
+            s, out = jax.vmap(k.step)(s)
+            stop = jnp.any(active & (out.done | jnp.any(out.ga, axis=-1)))
+            if n_devices > 1:
+                stop = jax.lax.psum(stop.astype(jnp.int32), "seed") > 0
+            counts = counts + _step_counts(out, active, config)
+            return i + 1, stop, s, counts, jax.vmap(layout.pack)(out)
+
+        n_local = active.shape[0]
+        init = (
+            jnp.asarray(0, jnp.int32),
+            jnp.asarray(False),
+            state,
+            jnp.zeros((n_local, n_counts), jnp.int32),
+            jnp.zeros((n_local, layout.size), jnp.int32),
+        )
+        steps, _, state, counts, packed = jax.lax.while_loop(cond, body, init)
+        return state, packed, counts, steps
+
     jit = _per_seed(n_devices)
     return _Compiled(
         kernels=k,
         init=jit(jax.vmap(init_one)),
-        step=jit(jax.vmap(k.step), donate_argnums=0),
+        advance=jit(
+            advance,
+            in_specs=(_SEED, _SEED, _SHARED),
+            out_specs=(_SEED, _SEED, _SEED, _SHARED),
+            donate_argnums=0,
+        ),
+        out_layout=layout,
         gather=jit(jax.vmap(gather_one)),
         insert=jit(jax.vmap(insert_one), donate_argnums=0),
         insert_at=jit(insert_at, donate_argnums=0),
@@ -215,18 +320,21 @@ class Run:
         self.devices = device_count(len(seeds), devices)
         fns = _compiled(env_name, config, probes, params, self.devices)
         self.kernels = fns.kernels
-        self._init, self._step, self._gather, self._insert, self._stats = (
+        self._init, self._advance, self._gather, self._insert, self._stats = (
             fns.init,
-            fns.step,
+            fns.advance,
             fns.gather,
             fns.insert,
             fns.stats,
         )
         self._step_one = fns.step_one
+        self._out_layout = fns.out_layout
         self._insert_at = fns.insert_at
         # GA insertion: None picks per call (seed by seed when fewer than half of a device's
         # seeds have events); True / False force one way. The results are the same.
         self.insert_seed_by_seed: bool | None = None
+        # Most steps `run` makes in one device call (`advance`); results do not depend on it.
+        self.steps_per_call = 100
         self.probes = self.kernels.probes
         self.n_inputs = env.obs_size
         self.total_trials = n_trials + (n_trials // 2 if self.probes else 0)
@@ -237,13 +345,9 @@ class Run:
         self.trials_done = np.zeros(s_count, np.int64)  # all trial types
         self.ee_done = np.zeros(s_count, np.int64)  # explore + exploit
         self.steps_taken = 0
-        counter_names = ["ga_events", "growth_refused", "removal_refused", "cover_failures"]
-        if config.tcs:
-            # Each TCS counter once over all trials and once over exploit trials only
-            # ("exploit_<name>"): the switch shares of the paper's robot run (Sect. 9) are about
-            # what the learnt policy does, which explore trials' roulette choices blur.
-            names = [*tcs.REASONS, "action_switches"]
-            counter_names += names + [f"exploit_{n}" for n in names]
+        self._step_counter_names = step_counter_names(config)
+        counter_names = ["ga_events", "growth_refused", "removal_refused"]
+        counter_names += self._step_counter_names
         self.counters = {name: np.zeros(s_count, np.int64) for name in counter_names}
         self.curves: list[dict[str, list]] = [
             {
@@ -274,18 +378,29 @@ class Run:
 
     def step(self) -> np.ndarray:
         """Advance every seed by one environment step; returns the seeds whose trial just ended."""
-        self.state, out = self._step(self.state)
-        out = jax.device_get(out)
-        self.steps_taken += 1
+        return self.advance(1)
+
+    def advance(self, max_steps: int | None = None) -> np.ndarray:
+        """Step every seed until an active seed's trial ends or its GA fires, or for `max_steps`
+        steps (default `steps_per_call`), in one device call; then run the GA and record the
+        ended trials. Returns the seeds whose trial just ended.
+
+        The steps are those of `step()` one at a time (the host's work comes after the same
+        steps), so the results do not depend on `max_steps`; only the host's overhead does: a
+        call costs ~0.8 ms beyond its steps on this machine's CPU, about 3-8 steps at N = 300.
+        """
+        max_steps = self.steps_per_call if max_steps is None else max_steps
+        if not isinstance(max_steps, int) or max_steps < 1:
+            raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         active = ~self.finished
-        self.counters["cover_failures"] += out.cover_failed & active
-        if self.config.tcs:
-            exploit = active & (out.mode == xcsf.EXPLOIT)
-            for i, name in enumerate(tcs.REASONS):
-                self.counters[name] += (out.reason == i) & active
-                self.counters[f"exploit_{name}"] += (out.reason == i) & exploit
-            self.counters["action_switches"] += out.switched & active
-            self.counters["exploit_action_switches"] += out.switched & exploit
+        self.state, packed, counts, n_steps = self._advance(
+            self.state, jnp.asarray(active), jnp.asarray(max_steps, jnp.int32)
+        )
+        packed, counts, n_steps = jax.device_get((packed, counts, n_steps))
+        out = self._out_layout.unpack(packed)
+        self.steps_taken += int(n_steps)
+        for j, name in enumerate(self._step_counter_names):
+            self.counters[name] += counts[:, j]
         events = out.ga & active[:, None]
         if events.any():
             self._run_ga(events, out.parents)
@@ -407,7 +522,7 @@ class Run:
             unit="trial",
         )
         while not self.finished.all():
-            ended = self.step()
+            ended = self.advance()
             if ended.size:
                 bar.update(ended.size)
             now = time.perf_counter()

@@ -116,6 +116,35 @@ def test_exploit_tcs_counters_agree_with_the_exploit_curves():
         assert sum(int(c[r][i]) for r in tcs.REASONS) > resolved
 
 
+@pytest.mark.parametrize("tcs", [False, True])
+def test_steps_per_device_call_do_not_change_the_run(tcs):
+    # `run` makes up to `steps_per_call` steps per device call, stopping after any trial end or
+    # GA event; one step per call is the plain step-by-step loop. Counters are summed on device.
+    cfg = _cfg("snn", tcs=tcs, theta_ga=5.0 if tcs else 50.0)
+    runs, calls = [], []
+    for per_call in (1, 3, 100):
+        run = _run(cfg, [1, 2], 6)
+        run.steps_per_call = per_call
+        advance, n_calls = run._advance, []
+        run._advance = lambda *a, f=advance, n=n_calls: n.append(1) or f(*a)
+        run.run(progress=False)
+        runs.append(run)
+        calls.append(len(n_calls))
+    one_by_one = runs[0]
+    assert calls[0] == one_by_one.steps_taken > 2 * calls[2]
+    assert one_by_one.counters["ga_events"].min() > 0
+    for run in runs[1:]:
+        assert run.steps_taken == one_by_one.steps_taken
+        assert {k: list(v) for k, v in run.counters.items()} == {
+            k: list(v) for k, v in one_by_one.counters.items()
+        }
+        for i in range(2):
+            assert _curves(run, i) == _curves(one_by_one, i)
+        _assert_trees_equal(jax.device_get(run.state), jax.device_get(one_by_one.state))
+    with pytest.raises(ValueError, match="max_steps"):
+        runs[2].advance(0)
+
+
 def test_step_kernels_do_not_recompile_after_warmup():
     # A config of its own, so no other test's batch sizes share these compiled functions.
     cfg = _cfg("mlp", N=61)
@@ -124,7 +153,7 @@ def test_step_kernels_do_not_recompile_after_warmup():
         run.step()
     # Two seeds insert offspring in one call for both (`_insert`); the call per seed
     # (`_insert_at`) only pays off from 3 seeds on.
-    kernels = (run._step, run._insert, run._gather, run._insert_at)
+    kernels = (run._advance, run._insert, run._gather, run._insert_at)
     sizes = tuple(k._cache_size() for k in kernels)
     for _ in range(300):
         run.step()
