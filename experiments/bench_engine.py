@@ -11,9 +11,9 @@ What it measures, all in one run on this machine:
 2. Where that time goes. `_advance` (the step kernel), `_gather`, `_insert`, `_insert_at`, `_stats`
    and `_run_ga` of each `Run` are wrapped by timers that block on their results, and
    `Run.advance` itself is called unchanged: host share = (total - step kernel) / total; the
-   remainder is split into the GA's
-   small kernels (gather; insert, per seed with events when S > 1), its host work (`ga.mutate`
-   and the loop around it, numpy) and the rest (transfers, bookkeeping). Blocking on the insert
+   remainder is split into the GA's small kernels (gather; insert, for all seeds at once or, when
+   fewer than half of them have events, per seed with events), its host work (`ga.mutate` and
+   the loop around it, numpy) and the rest (transfers, bookkeeping). Blocking on the insert
    kernel costs nothing extra: the next step waits for its result anyway. GA events come in
    bursts and only in explore trials, so the few steps timed of a large case may hold none: the
    host share is also given at the GA rate of the longest-timed one-seed case (see

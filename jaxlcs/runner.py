@@ -228,9 +228,8 @@ def _build(
 
     def advance(state, active, max_steps):
         # Steps of every seed (vmapped) in a device loop, until an active seed's trial ends or
-        # its GA fires (the host's turn: SPEC's GA comes before the next step) or max_steps.
-        # One call costs ~0.7-0.9 ms of dispatch and runtime beside a step that costs 0.1-0.3 ms
-        # at N = 100-300 (docs in `Run.advance`). With several devices they stop together.
+        # its GA fires (the host's turn: SPEC's GA comes before the next step) or max_steps
+        # (why: `Run.advance`). With several devices they stop together.
         def cond(c):
             return (c[0] < max_steps) & ~c[1]
 

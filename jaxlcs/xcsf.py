@@ -679,7 +679,7 @@ class Kernels:
         if cfg.net != "snn":
             high, mem_new = networks.evaluate(cfg.net, pop.net, x, mem0, cfg)
             res = resolve(high)
-            evaluated = ~s.chain | res.drop | aset
+            evaluated = ~s.chain | res.drop | aset  # [M] forms (everyone), else [A]'s members
             mem = jax.tree.map(lambda n, o: jnp.where(_rows(evaluated, n), n, o), mem_new, s.mem)
             return high, res, mem
         high_a, mem_a = evaluate_rows(pop.net, x, mem0, aset, cfg)
