@@ -91,12 +91,15 @@ def switch_shares(counters: dict) -> dict:
 TRAJECTORY_SEEDS = 4  # seeds whose greedy trial trajectory.png draws (readable up to ~4 lines)
 
 
+def _position(before, after, out):
+    """The robot's (x, y) before each step (`Run.play`)."""
+    return before.env_state.data.qpos[:2]
+
+
 def greedy_trajectory(run: Run, seed_index: int = 0, key: int = 0) -> np.ndarray:
     """(x, y) of the robot over one exploit trial of a seed's current population, [T, 2]
-    (`Run.play_trial`: greedy actions on a copy of the seed's state, from a fresh start)."""
-    return np.stack(
-        [np.asarray(s.env_state.data.qpos[:2]) for s, _ in run.play_trial(seed_index, key)]
-    )
+    (`Run.play`: greedy actions on a copy of the seed's state, from a fresh start)."""
+    return run.play(_position, seed_index, key)
 
 
 def main(argv: list[str] | None = None) -> dict:

@@ -9,11 +9,12 @@ stability: the curves record discrete steps and [M] formations of every exploit 
 paper: one [M] per trial from any start within about 100 trials). Results as `experiments.driver`.
 
 After the run, each seed's final population plays `--policy-starts` greedy trials on copies of its
-state (`Run.play_trial`; no learning), and each start is replayed with a hand-written reference,
-push in the direction of the velocity (`push_with_velocity`, which reaches the goal from every
-start well inside the 200-step timeout, so one [M] per trial is possible). Per seed the summary's
-"policy" entry gives both mean step counts, the learner's [M] formations and single-[M] share,
-the share of its actions equal to the reference's in the same state, and its no-push share.
+state (`Run.play`, one device call per trial; no learning), and each start is replayed with a
+hand-written reference, push in the direction of the velocity (`push_with_velocity`, which
+reaches the goal from every start well inside the 200-step timeout, so one [M] per trial is
+possible). Per seed the summary's "policy" entry gives both mean step counts, the learner's [M]
+formations and single-[M] share, the share of its actions equal to the reference's in the same
+state, and its no-push share.
 
 The readings and ablations of `experiments.common.READINGS` are options here too, e.g.
 `--snn-input current` (configuration "snn-inputcurrent"): the input values drive the hidden
@@ -90,24 +91,33 @@ def push_with_velocity(env_state, params=None) -> int:
     return int(_reference_rollout()(env_state, params))
 
 
+def _policy_step(before, after, out):
+    """What `policy_report` records of each greedy step (`Run.play`)."""
+    return {
+        "env_state": before.env_state,
+        "action": after.action,  # the action of this step is recorded in the state after it
+        "steps": out.steps,
+        "formations": out.formations,
+    }
+
+
 def policy_report(run: Run, seed_index: int = 0, n_starts: int = 20) -> dict:
     """The final greedy policy of one seed against `push_with_velocity` from the same starts.
 
-    Each start is one `Run.play_trial` (exploit, key k for k < n_starts) on a copy of the state.
+    Each start is one exploit trial (`Run.play`, key k for k < n_starts) on a copy of the state.
     Returns means over the starts: steps and [M] formations of the learner, its share of trials
     in one formation, its share of actions equal to `reference_action` at the state it acted in
     and of no-push actions, and the reference's steps from the same starts."""
     steps, formations, reference, agree, no_push = [], [], [], [], []
     for k in range(n_starts):
-        trial = list(run.play_trial(seed_index, key=k, mode=xcsf.EXPLOIT))
-        states = [s for s, _ in trial]
-        last = trial[-1][1]
-        steps.append(int(last.steps))
-        formations.append(int(last.formations))
-        reference.append(push_with_velocity(states[0].env_state, run.env_params))
-        # The action of step j is recorded in the state after it, so the last step's is unseen.
-        acts = np.array([int(s.action) for s in states[1:]])
-        want = np.asarray(reference_action(np.array([s.env_state.velocity for s in states[:-1]])))
+        trial = run.play(_policy_step, seed_index, key=k, mode=xcsf.EXPLOIT)
+        steps.append(int(trial["steps"][-1]))
+        formations.append(int(trial["formations"][-1]))
+        start = jax.tree.map(lambda a: a[0], trial["env_state"])
+        reference.append(push_with_velocity(start, run.env_params))
+        # The last step's action ends the trial, so only the earlier ones are compared.
+        acts = trial["action"][:-1]
+        want = np.asarray(reference_action(trial["env_state"].velocity[:-1]))
         if acts.size:
             agree.append(float(np.mean(acts == want)))
             no_push.append(float(np.mean(acts == NO_PUSH)))

@@ -123,7 +123,9 @@ class _Compiled:
     insert: object  # every seed's insertion in one call
     insert_at: object  # one seed's (per device), on the batched state
     stats: object
-    step_one: object  # one seed's step, unbatched (`Run.play_trial`)
+    step_one: object  # one seed's step, unbatched (`Run.play_steps`)
+    start_one: object  # one seed's `start_trial`, unbatched
+    plays: dict  # record function -> jitted device trial (`Run.play`)
 
 
 _COMPILED: dict = {}
@@ -269,7 +271,36 @@ def _build(
         insert_at=jit(insert_at, donate_argnums=0),
         stats=jit(jax.vmap(lambda p: population_stats(p, config.net, k.n_inputs))),
         step_one=jax.jit(k.step),
+        start_one=jax.jit(k.start_trial),
+        plays={},
     )
+
+
+def _build_play(k: xcsf.Kernels, record, max_steps: int):
+    """The jitted `Run.play` of one record function: (one seed's state, key, mode) ->
+    (records [max_steps, ...], steps). One trial in a device loop; rows past its end are zeros."""
+
+    def play(s, key, mode):
+        s = k.start_trial(s, key, mode)
+        after, out = jax.eval_shape(k.step, s)
+        shapes = jax.eval_shape(record, s, after, out)
+        buf = jax.tree.map(lambda a: jnp.zeros((max_steps, *a.shape), a.dtype), shapes)
+
+        def cond(c):
+            return (c[0] < max_steps) & ~c[1]
+
+        def body(c):
+            i, _, s, buf = c
+            s_next, out = k.step(s)
+            row = record(s, s_next, out)
+            buf = jax.tree.map(lambda b, r: b.at[i].set(r), buf, row)
+            return i + 1, out.done, s_next, buf
+
+        init = (jnp.asarray(0, jnp.int32), jnp.asarray(False), s, buf)
+        n, _, _, buf = jax.lax.while_loop(cond, body, init)
+        return buf, n
+
+    return jax.jit(play)
 
 
 class Run:
@@ -326,7 +357,8 @@ class Run:
             fns.insert,
             fns.stats,
         )
-        self._step_one = fns.step_one
+        self._step_one, self._start_one = fns.step_one, fns.start_one
+        self._plays = fns.plays
         self._out_layout = fns.out_layout
         self._insert_at = fns.insert_at
         # GA insertion: None picks per call (seed by seed when fewer than half of a device's
@@ -544,12 +576,40 @@ class Run:
         for before, _, out in self.play_steps(seed_index, key, mode):
             yield before, out
 
+    def _one_seed(self, seed_index: int):
+        """A copy of one seed's state (no seed axis)."""
+        n = len(self.seeds)
+        if not isinstance(seed_index, int | np.integer) or not 0 <= seed_index < n:
+            raise ValueError(f"seed_index must be an integer in [0, {n - 1}], got {seed_index!r}")
+        return jax.tree.map(lambda a: a[seed_index], self.state)
+
+    def play(self, record, seed_index: int = 0, key: int = 0, mode: int = xcsf.EXPLOIT):
+        """The trial of `play_trial`, run in one device call: returns what `record` picks from
+        each step, stacked over the trial's steps (numpy, [T, ...]).
+
+        `record(before, after, out)` is a jittable function of one step (the one-seed states
+        before and after it, and its `StepOut`) returning arrays. It is compiled once per
+        function object, so pass a module-level function, not a fresh lambda per call. The rows
+        equal those `play_steps` gives one step at a time."""
+        if not callable(record):
+            raise ValueError(
+                f"record must be a function (before, after, out) -> arrays, got "
+                f"{type(record).__name__}"
+            )
+        s = self._one_seed(seed_index)
+        if record not in self._plays:
+            self._plays[record] = _build_play(self.kernels, record, int(self.env_params.max_steps))
+        buf, n = jax.device_get(
+            self._plays[record](s, jax.random.PRNGKey(key), jnp.asarray(mode, jnp.int32))
+        )
+        return jax.tree.map(lambda a: np.asarray(a[: int(n)]), buf)
+
     def play_steps(self, seed_index: int = 0, key: int = 0, mode: int = xcsf.EXPLOIT):
         """As `play_trial`, yielding (state before, state after, out) per step; the state after
         is the one to look up the classifiers `out.parents` indexes (covering included). After
         the trial's last step it is the next trial's start (`_end_trial`), population kept."""
-        s = jax.tree.map(lambda a: a[seed_index], self.state)
-        s = self.kernels.start_trial(s, jax.random.PRNGKey(key), mode)
+        s = self._one_seed(seed_index)
+        s = self._start_one(s, jax.random.PRNGKey(key), jnp.asarray(mode, jnp.int32))
         for _ in range(int(self.env_params.max_steps)):
             s_next, out = self._step_one(s)
             yield s, s_next, out

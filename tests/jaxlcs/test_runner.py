@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from envs import GridParams
-from jaxlcs import tcs
+from jaxlcs import tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import legal_links, live_links
 from jaxlcs.runner import Run, device_count
@@ -143,6 +143,38 @@ def test_steps_per_device_call_do_not_change_the_run(tcs):
         _assert_trees_equal(jax.device_get(run.state), jax.device_get(one_by_one.state))
     with pytest.raises(ValueError, match="max_steps"):
         runs[2].advance(0)
+
+
+def _trace(before, after, out):
+    """What `play` records per step in the test below: a little of every part of a step."""
+    return {
+        "obs": before.obs,
+        "action": after.action,
+        "steps": out.steps,
+        "done": out.done,
+        "formations": after.formations,
+        "num": after.pop.num.sum(),
+    }
+
+
+@pytest.mark.parametrize("net, tcs", [("snn", True), ("mlp", False)])
+def test_play_in_one_device_call_equals_play_steps(net, tcs):
+    # From the empty populations: the played trials cover as they go, which the copy keeps.
+    run = _run(_cfg(net, tcs=tcs), [3, 4], 8)
+    before = jax.device_get(run.state)
+    for seed_index, key, mode in [(0, 0, xcsf.EXPLOIT), (1, 7, xcsf.EXPLORE)]:
+        got = run.play(_trace, seed_index, key, mode)
+        steps = list(run.play_steps(seed_index, key, mode))
+        want = [jax.device_get(_trace(b, a, o)) for b, a, o in steps]
+        assert 1 <= len(want) <= SHORT.max_steps and bool(want[-1]["done"])
+        for name, column in got.items():
+            np.testing.assert_array_equal(column, np.stack([w[name] for w in want]), err_msg=name)
+    _assert_trees_equal(jax.device_get(run.state), before)  # the run's own state is untouched
+    assert run._plays[_trace]._cache_size() == 1  # one compilation for every seed, key and mode
+    with pytest.raises(ValueError, match="seed_index"):
+        run.play(_trace, seed_index=2)
+    with pytest.raises(ValueError, match="record"):
+        run.play("obs")
 
 
 def test_step_kernels_do_not_recompile_after_warmup():
