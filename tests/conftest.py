@@ -1,0 +1,31 @@
+"""Session setup for the test suite.
+
+Many tests compile the same step kernels (the same config, seeds and environment), and pytest-xdist
+spreads them over worker processes that would each compile them again. A persistent JAX
+compilation cache, shared by every worker and by the subprocesses some tests start, lets a later
+compilation of the same program load the executable instead. The cache key covers the program,
+the compile options, the jax version and the backend, so a changed kernel compiles afresh; a read
+that fails (an entry another worker is still writing) falls back to compiling. It lives in
+`.pytest_cache/jax` (ignored by git) and persists between local runs; CI starts from an empty one.
+`JAXLCS_TEST_COMPILATION_CACHE=0` turns it off, and a `JAX_COMPILATION_CACHE_DIR` already set wins.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+if os.environ.get("JAXLCS_TEST_COMPILATION_CACHE", "1") != "0":
+    _DIR = os.environ.setdefault(
+        "JAX_COMPILATION_CACHE_DIR", str(Path(__file__).parents[1] / ".pytest_cache" / "jax")
+    )
+    # Kernels that compile in under half a second are not worth a disk round trip.
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+
+    import jax  # noqa: E402 - after the environment, which jax reads when it loads its config
+
+    jax.config.update("jax_compilation_cache_dir", _DIR)
+    jax.config.update(
+        "jax_persistent_cache_min_compile_time_secs",
+        float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
+    )
