@@ -115,7 +115,8 @@ def policy_report(run: Run, seed_index: int = 0, n_starts: int = 20) -> dict:
         formations.append(int(trial["formations"][-1]))
         start = jax.tree.map(lambda a: a[0], trial["env_state"])
         reference.append(push_with_velocity(start, run.env_params))
-        # The last step's action ends the trial, so only the earlier ones are compared.
+        # After the last step the state is the next trial's start, whose action is not this
+        # trial's: the last step's action is unseen, so the earlier ones are compared.
         acts = trial["action"][:-1]
         want = np.asarray(reference_action(trial["env_state"].velocity[:-1]))
         if acts.size:
