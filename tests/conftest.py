@@ -7,6 +7,7 @@ compilation of the same program load the executable instead. The cache key cover
 the compile options, the jax version and the backend, so a changed kernel compiles afresh; a read
 that fails (an entry another worker is still writing) falls back to compiling. It lives in
 `.pytest_cache/jax` (ignored by git) and persists between local runs; CI starts from an empty one.
+Nothing evicts old entries (about 28 MB for one suite run), so delete the folder now and then.
 `JAXLCS_TEST_COMPILATION_CACHE=0` turns it off, and a `JAX_COMPILATION_CACHE_DIR` already set wins.
 """
 
