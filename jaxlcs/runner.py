@@ -283,7 +283,10 @@ def _build_play(k: xcsf.Kernels, record, max_steps: int):
     def play(s, key, mode):
         s = k.start_trial(s, key, mode)
         after, out = jax.eval_shape(k.step, s)
-        shapes = jax.eval_shape(record, s, after, out)
+        try:
+            shapes = jax.eval_shape(record, s, after, out)
+        except TypeError as e:  # e.g. a value that is not an array
+            raise ValueError(f"record(before, after, out) must return arrays: {e}") from e
         buf = jax.tree.map(lambda a: jnp.zeros((max_steps, *a.shape), a.dtype), shapes)
 
         def cond(c):

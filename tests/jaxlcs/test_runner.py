@@ -157,6 +157,10 @@ def _trace(before, after, out):
     }
 
 
+def _not_arrays(before, after, out):
+    return "obs"
+
+
 @pytest.mark.parametrize("net, tcs", [("snn", True), ("mlp", False)])
 def test_play_in_one_device_call_equals_play_steps(net, tcs):
     # From the empty populations: the played trials cover as they go, which the copy keeps.
@@ -175,6 +179,8 @@ def test_play_in_one_device_call_equals_play_steps(net, tcs):
         run.play(_trace, seed_index=2)
     with pytest.raises(ValueError, match="record"):
         run.play("obs")
+    with pytest.raises(ValueError, match="must return arrays"):
+        run.play(_not_arrays)
 
 
 def test_step_kernels_do_not_recompile_after_warmup():
