@@ -184,32 +184,41 @@ def _look(k: xcsf.Kernels, has_opt: bool):
     return look
 
 
+@functools.cache
+def _greedy_record(k: xcsf.Kernels, has_opt: bool):
+    """`Run.play`'s record for `greedy_values`: the observation and `_look` before each step,
+    and whether the step reached the goal (one function per kernels, so it compiles once)."""
+    look = _look(k, has_opt)
+
+    def record(before, after, out):
+        max_pa, gap, n_opt = look(before)
+        return {"obs": before.obs, "max_pa": max_pa, "gap": gap, "n_opt": n_opt, "goal": out.goal}
+
+    return record
+
+
 def greedy_values(run: Run, seed_index: int = 0, key: int = 0) -> dict:
     """One greedy trial (probe start if the run has probes, else exploit) of a copy of a seed's
-    state: per step the observation, max PA, the PA gap between the two best actions and, where
-    the env has `optimal_steps` (and the run is not TCS), V* = r * gamma^(n* - 1) at the true
-    position."""
+    state, in one device call (`Run.play`): per step the observation, max PA, the PA gap between
+    the two best actions and, where the env has `optimal_steps` (and the run is not TCS),
+    V* = r * gamma^(n* - 1) at the true position."""
     k, cfg = run.kernels, run.config
     mode = xcsf.PROBE if k.probes else xcsf.EXPLOIT
     # V* is the XCS loop's discounted value; the TCS payoff (eq. 7) discounts otherwise.
     has_opt = hasattr(k.env, "optimal_steps") and not cfg.tcs
     reward = float(getattr(k.env_params, "reward", 1000.0))
-    look = _look(k, has_opt)
-    rows, goal = [], False
-    for s, out in run.play_trial(seed_index, key, mode):
-        max_pa, gap, n_opt = look(s)
-        v_star = reward * cfg.gamma ** (int(n_opt) - 1) if has_opt else float("nan")
-        rows.append((np.asarray(s.obs).tolist(), float(max_pa), float(gap), v_star))
-        goal = bool(out.goal)
-    max_pa = np.array([r[1] for r in rows])
-    v_star = np.array([r[3] for r in rows])
+    trial = run.play(_greedy_record(k, has_opt), seed_index, key, mode)
+    max_pa = trial["max_pa"].astype(np.float64)
+    n_opt = trial["n_opt"].astype(np.int64)
+    # Python's float power, as before the device loop (numpy's differs in the last bit).
+    v_star = np.array([reward * cfg.gamma ** (int(n) - 1) if has_opt else np.nan for n in n_opt])
     return {
         "mode": "probe" if mode == xcsf.PROBE else "exploit",
-        "steps": len(rows),
-        "goal": goal,
-        "observations": [r[0] for r in rows],
+        "steps": len(max_pa),
+        "goal": bool(trial["goal"][-1]),
+        "observations": trial["obs"].tolist(),
         "max_pa": max_pa,
-        "pa_gap": np.array([r[2] for r in rows]),
+        "pa_gap": trial["gap"].astype(np.float64),
         "v_star": v_star,
         "pa_over_v_star": float(np.mean(max_pa / v_star)) if has_opt else float("nan"),
     }
