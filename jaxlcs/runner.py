@@ -593,8 +593,10 @@ class Run:
         `record(before, after, out)` is a jittable function of one step (the one-seed states
         before and after it, and its `StepOut`) returning arrays; after the trial's last step,
         `after` is the next trial's start, as in `play_steps`. It is compiled once per function
-        object, so pass a module-level function, not a fresh lambda per call. The rows equal
-        those `play_steps` gives one step at a time."""
+        object, so pass a module-level function, not a fresh lambda per call. The device holds
+        `env_params.max_steps` rows of what it returns (10000 for Khepera), so record a few
+        values per step, not the population. The rows equal those `play_steps` gives one step at
+        a time."""
         if not callable(record):
             raise ValueError(
                 f"record must be a function (before, after, out) -> arrays, got "
