@@ -2,6 +2,7 @@
 
     python -m experiments.bench_kernels            # all variants, 30 timed rounds
     python -m experiments.bench_kernels --quick    # the default kernels, old and new, 10 rounds
+    python -m experiments.bench_kernels --quick --profile  # and where its time goes
 
 Populations as in the paper's grid runs: I = 2 inputs, H = 16 padded hidden neurons of which 1-5
 are alive (random subset), O = 3 outputs, every live legal link enabled. Sizes: C = 20000 and
@@ -12,14 +13,22 @@ population kernel (`_previous_evaluate`, classifier-last blocks of 32) runs besi
 at every size, and the ratios of their medians close the table. Alongside:
 the machine, the load average, the floor set by reading the network tensors once (measured
 streaming-read bandwidth) and the padded dense FLOPs. Results go to results/bench_kernels/.
+
+`--profile` also runs the current kernel at C = 20000 under `jax.profiler` and prints the XLA
+operations that take its time (self time per call, launches per call, share), from the trace's
+per-operation events: a breakdown of the kernel, not a figure to compare across runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import glob
+import gzip
 import json
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime
@@ -273,10 +282,80 @@ def floors(net: Networks, rounds: int) -> dict:
     }
 
 
+_RUNTIME_EVENTS = ("Execute", "PjitFunction", "PjRt", "block_until_ready")
+
+
+def op_self_times(events: list[dict]) -> dict[str, tuple[float, int]]:
+    """Self time (microseconds: its duration less that of the operations nested in it on the
+    same thread) and count of every XLA operation in a Chrome/perfetto trace's complete ("X")
+    events. Python frames ("$...") and the runtime's own events are not operations."""
+    ops = [
+        e
+        for e in events
+        if e.get("ph") == "X"
+        and not e["name"].startswith("$")
+        and not any(r in e["name"] for r in _RUNTIME_EVENTS)
+    ]
+    out: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0])
+    by_thread = collections.defaultdict(list)
+    for e in ops:
+        by_thread[(e.get("pid"), e.get("tid"))].append(e)
+    for evs in by_thread.values():
+        evs.sort(key=lambda e: (float(e["ts"]), -float(e.get("dur", 0))))
+        stack: list[list] = []  # [end, name, self time]
+        for e in evs:
+            start, dur = float(e["ts"]), float(e.get("dur", 0))
+            while stack and stack[-1][0] <= start:
+                _, name, own = stack.pop()
+                out[name][0] += own
+            if stack:
+                stack[-1][2] -= dur  # nested in the enclosing operation
+            stack.append([start + dur, e["name"], dur])
+            out[e["name"]][1] += 1
+        for _, name, own in stack:
+            out[name][0] += own
+    return {k: (v[0], int(v[1])) for k, v in out.items()}
+
+
+def profile_ops(fn: Callable, args: tuple, calls: int = 10, top: int = 12) -> list[dict]:
+    """Where the time of `fn(*args)` goes: `calls` warm calls traced by `jax.profiler`, the XLA
+    operations' self times per call, largest first (the first `top`, then the rest summed)."""
+    jax.block_until_ready(fn(*args))
+    with tempfile.TemporaryDirectory() as d:
+        with jax.profiler.trace(d, create_perfetto_trace=True):
+            for _ in range(calls):
+                jax.block_until_ready(fn(*args))
+        (path,) = glob.glob(os.path.join(d, "**", "*.trace.json.gz"), recursive=True)
+        with gzip.open(path) as f:
+            trace = json.load(f)
+    events = trace["traceEvents"] if isinstance(trace, dict) else trace
+    times = op_self_times(events)
+    total = sum(t for t, _ in times.values()) or 1.0
+    ranked = sorted(times.items(), key=lambda kv: -kv[1][0])
+
+    def row(op: str, t: float, n: int) -> dict:
+        return {
+            "op": op,
+            "ms_per_call": t / calls / 1e3,
+            "launches_per_call": n / calls,
+            "share": t / total,
+        }
+
+    rows = [row(k, t, n) for k, (t, n) in ranked[:top]]
+    rest = ranked[top:]
+    if rest:
+        t, n = sum(v[0] for _, v in rest), sum(v[1] for _, v in rest)
+        rows.append(row(f"({len(rest)} other operations)", t, n))
+    return rows
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer variants and rounds")
     parser.add_argument("--rounds", type=int, default=None, help="timed rounds (default 30/10)")
+    parser.add_argument(
+        "--profile", action="store_true", help="print the current kernel's XLA operations"
+    )
     args = parser.parse_args(argv)
     rounds = args.rounds or (10 if args.quick else 30)
 
@@ -336,6 +415,16 @@ def main(argv: list[str] | None = None) -> dict:
         f"{floor['dense_padded_flops_per_rollout'] / 1e6:.0f} MFLOP of padded matvecs"
     )
     print(f"load average before {load_before}, after {load_after}")
+    profile = None
+    if args.profile:
+        case = next(c for c in cases if c["name"] == CURRENT and c["C"] == 20000)
+        profile = profile_ops(case["fn"], case["args"])
+        print(f"{CURRENT}, C=20000, XLA operations by self time (jax.profiler, 10 calls):")
+        for r in profile:
+            print(
+                f"  {r['op'][:60]:60s} {r['ms_per_call']:7.2f} ms/call "
+                f"{r['launches_per_call']:7.0f} launches/call {100 * r['share']:5.1f}%"
+            )
 
     result = {
         "command": " ".join(
@@ -350,6 +439,7 @@ def main(argv: list[str] | None = None) -> dict:
         "results": rows,
         "current_over_previous": ratios,
         "floor_C20000": floor,
+        "profile_C20000": profile,
     }
     OUT_DIR.mkdir(parents=True, exist_ok=True)
     path = OUT_DIR / f"bench_{datetime.now(UTC):%Y%m%dT%H%M%SZ}.json"
