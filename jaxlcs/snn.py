@@ -305,15 +305,20 @@ def _evaluate_population(
         )
         # The weights of the enabled links, moved to tiles [n, target, source, L]. The hidden
         # signs are applied to the spikes instead (same products: sign and spike are exact in
-        # float32), which keeps this layout change a plain select-and-transpose.
-        w_t = jnp.where(enabled, weights, 0.0).reshape(block // lanes, lanes, n_targets, n_sources)
+        # float32), which keeps this layout change a plain select-and-transpose. It is written
+        # as a 2-D transpose of each tile ([L, target*source] -> [target*source, L]): XLA's CPU
+        # code for it, and for the rollout loop that reads it, took 0.72-0.85x the time of the
+        # 4-D transpose [n, L, target, source] -> [n, target, source, L] (equal results;
+        # `experiments/bench_kernels.py --profile` prints the kernel's ops).
+        w_t = jnp.where(enabled, weights, 0.0).reshape(block // lanes, lanes, -1)
+        w_t = jnp.swapaxes(w_t, 1, 2).reshape(block // lanes, n_targets, n_sources, lanes)
         x_b = (
             _tile(jax.lax.dynamic_slice_in_dim(x, start, block, 0), lanes)
             if per_classifier
             else x_shared
         )
         res = _block_rollout(
-            jnp.transpose(w_t, (0, 2, 3, 1)),
+            w_t,
             _tile(gain_b, lanes),
             _tile(packed_b, lanes),
             x_b,
