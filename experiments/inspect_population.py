@@ -227,50 +227,55 @@ def greedy_values(run: Run, seed_index: int = 0, key: int = 0) -> dict:
 def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 500) -> dict:
     """Network size through the life of an action set, and the GA's parents (SPEC 1.13, §4).
 
-    Plays `n_trials` explore trials on copies of the seed's state (`Run.play_steps`) and reports
-    the numerosity-weighted mean hidden-neuron count of: the population; each [A] as it forms
-    (after covering); the classifiers reinforced (those whose experience rose in a step: the
-    dropped [D] and the set at the goal under TCS, [A]-1 and the final [A] without); and the
-    parents each GA event picks (`StepOut.parents`, looked up in the state after the step). Also
-    the mean macroclassifiers per formed set and per reinforcing step, and, under TCS, why members
-    leave a continuing set: not matching (SPEC 4.6), or matching but not advocating the
-    re-selected action (SPEC 4.8), each as a share of member-steps. `ga_sets`: the GA events by
-    the size of the set they fired on (1, 2-3, 4+ macroclassifiers) and those sets' mean hidden
-    neurons (steps that reinforced two sets are left out). The GA draws one pair per set however
-    large (SPEC 1.13), so the members of small sets reproduce most per head. Under TCS, each set
-    is also followed from formation to its end (`_SetLives.report`): how many end with one
-    member, those sets' mean hidden neurons at formation against their survivor's, and step by
-    step after formation how the members' mean hidden shifts and how many are left. The
-    kernels refresh the sets' GA time stamps as in the run, but the host GA does not run on the
-    copies: no offspring are inserted and nobody is deleted. NaN where nothing was seen."""
+    Plays `n_trials` explore trials on copies of the seed's state, each in one device call
+    (`Run.play` with `_set_record`, which sums what is needed on device), and reports the
+    numerosity-weighted mean hidden-neuron count of: the population; each [A] as it forms (after
+    covering); the classifiers reinforced (those whose experience rose in a step: the dropped [D]
+    and the set at the goal under TCS, [A]-1 and the final [A] without); and the parents each GA
+    event picks (`StepOut.parents`, looked up in the state after the step). Also the mean
+    macroclassifiers per formed set and per reinforcing step, and, under TCS, why members leave a
+    continuing set: not matching (SPEC 4.6), or matching but not advocating the re-selected
+    action (SPEC 4.8), each as a share of member-steps. `ga_sets`: the GA events by the size of
+    the set they fired on (1, 2-3, 4+ macroclassifiers) and those sets' mean hidden neurons
+    (steps that reinforced two sets are left out). The GA draws one pair per set however large
+    (SPEC 1.13), so the members of small sets reproduce most per head. Under TCS, each set is
+    also followed from formation to its end (`_SetLives.report`): how many end with one member,
+    those sets' mean hidden neurons at formation against their survivor's, and step by step
+    after formation how the members' mean hidden shifts and how many are left. The kernels
+    refresh the sets' GA time stamps as in the run, but the host GA does not run on the copies:
+    no offspring are inserted and nobody is deleted. NaN where nothing was seen."""
     pop = run.state.pop
     hidden = np.asarray(pop.net.node_alive[seed_index]).sum(axis=-1)
+    num, alive = np.asarray(pop.num[seed_index]), np.asarray(pop.alive[seed_index])
     population = _Tally()
-    population.add(hidden, np.asarray(pop.num[seed_index]), np.asarray(pop.alive[seed_index]))
+    population.add(*(int(v) for v in _sums(hidden, num, alive, np)))
     formed, reinforced, parents = _Tally(), _Tally(), []
     ga_sets = {b: _Tally() for b in GA_SET_BINS}
     leave = {"member_steps": 0, "no_match": 0, "action": 0, "choices": []}
     lives = _SetLives()
+    is_tcs = run.config.tcs
+    record = _set_record(run.kernels)
     for k in range(n_trials):
-        for s, s_next, out in run.play_steps(seed_index, key=key + k, mode=xcsf.EXPLORE):
-            h = np.asarray(s_next.pop.net.node_alive).sum(axis=-1)
-            num = np.asarray(s_next.pop.num)
-            fired = np.flatnonzero(np.asarray(out.ga))
-            parents.extend(h[np.asarray(out.parents)[fired]].ravel().tolist())
-            rows = np.asarray((s_next.pop.exp > s.pop.exp) & s.pop.alive)
-            reinforced.add(h, num, rows)
-            if fired.size == 1 and _one_set_reinforced(run, s, out):
-                ga_sets[_size_bin(rows.sum())].add(h, num, rows)
-            is_formation = int(out.formations) > int(s.formations)
+        rows = run.play(record, seed_index, key=key + k, mode=xcsf.EXPLORE)
+        for t in range(len(rows["done"])):
+            r = {name: v[t] for name, v in rows.items()}
+            fired = np.flatnonzero(r["ga"])
+            parents.extend(r["parent_hidden"][fired].ravel().tolist())
+            reinforced.add(*(int(v) for v in r["reinforced"]))
+            if fired.size == 1 and _one_set_reinforced(
+                is_tcs, r["goal"], r["chain"], r["reason"], r["has_prev"]
+            ):
+                ga_sets[_size_bin(int(r["reinforced"][2]))].add(*(int(v) for v in r["reinforced"]))
+            done, is_formation = bool(r["done"]), bool(r["formation"])
             age = lives.age
-            if run.config.tcs:
-                lives.step(s_next, is_formation, bool(out.done))
-            if bool(out.done):
-                continue  # s_next is the next trial's start
+            if is_tcs:
+                lives.step(int(r["life"][0]), int(r["life"][1]), is_formation, done)
+            if done:
+                continue  # the state after is the next trial's start
             if is_formation:
-                formed.add(h, num, np.asarray(s_next.aset if run.config.tcs else s_next.prev_mask))
-            if run.config.tcs and bool(s.chain) and int(out.reason) in tcs.CONTINUES:
-                _count_leavers(run, leave, s, s_next, age)
+                formed.add(*(int(v) for v in r["formed"]))
+            if is_tcs and bool(r["chain"]) and int(r["reason"]) in tcs.CONTINUES:
+                _add_leavers(leave, r["leavers"], age, int(r["action"]))
     steps = leave["member_steps"]
     return {
         "trials": n_trials,
@@ -287,6 +292,53 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
         "reselection_by_step": _reselections(leave["choices"], LIFE_STEPS),
         **lives.report(),
     }
+
+
+def _sums(hidden, num, rows, xp=jnp):
+    """What `_Tally.add` takes for the classifiers in `rows`: (sum of hidden * numerosity, sum of
+    numerosity, how many), integers (int32 on device: at most max_hidden * N)."""
+    r = rows.astype(xp.int32)
+    return xp.stack([xp.sum(hidden * num * r), xp.sum(num * r), xp.sum(r)])
+
+
+@functools.cache
+def _set_record(k: xcsf.Kernels):
+    """`Run.play`'s record for `set_profile`: per step, the sums its tallies need (one function
+    per kernels, so it compiles once). Hidden counts are of the state after the step, where
+    covering has inserted its classifiers and `out.parents` points."""
+    cfg = k.config
+    continues = jnp.asarray(sorted(tcs.CONTINUES), jnp.int32)
+
+    def record(before, after, out):
+        pop = after.pop
+        h = pop.net.node_alive.sum(axis=-1).astype(jnp.int32)
+        num = pop.num.astype(jnp.int32)
+        rose = (pop.exp > before.pop.exp) & before.pop.alive
+        row = {
+            "done": out.done,
+            "goal": out.goal,
+            "ga": out.ga,
+            "parent_hidden": h[out.parents],
+            "reinforced": _sums(h, num, rose),
+            "formed": _sums(h, num, after.aset if cfg.tcs else after.prev_mask),
+            "formation": out.formations > before.formations,
+            "life": jnp.stack([jnp.sum(after.aset), jnp.sum(h * after.aset)]).astype(jnp.int32),
+            "chain": before.chain,
+            "reason": out.reason,
+            "has_prev": before.has_prev,
+            "action": after.action,
+        }
+        if cfg.tcs:
+            need = before.chain & ~out.done & jnp.any(out.reason == continues)
+            args = (before.aset, before.pop, before.obs, k.evaluation_mem(before))
+            row["leavers"] = jax.lax.cond(
+                need,
+                lambda: _leaver_sums(k, *args, after.aset, after.action),
+                lambda: jnp.zeros(LEAVER_SUMS + k.n_actions, jnp.int32),
+            )
+        return row
+
+    return record
 
 
 def _reselections(choices: list[tuple], steps: int) -> list[dict]:
@@ -326,17 +378,16 @@ class _SetLives:
         """Steps since the set being followed formed (0 when none is)."""
         return 0 if self.current is None else len(self.current)
 
-    def step(self, s_next, is_formation: bool, done: bool) -> None:
+    def step(self, members: int, hidden: int, is_formation: bool, done: bool) -> None:
+        """One step: the set's members after it and the sum of their hidden neurons."""
         if self.current is not None and (is_formation or done):
             self.lives.append(self.current)
             self.current = None
-        members = np.asarray(s_next.aset)
-        if done or not members.any() or (self.current is None and not is_formation):
+        if done or members == 0 or (self.current is None and not is_formation):
             return
-        hidden = float(np.asarray(s_next.pop.net.node_alive)[members].sum(-1).mean())
         if is_formation:
             self.current = []
-        self.current.append((int(members.sum()), hidden))
+        self.current.append((members, hidden / members))
 
     def report(self) -> dict:
         """Sets followed; those ending with one member, with their mean hidden at formation and
@@ -371,15 +422,15 @@ def _size_bin(members: int) -> str:
     return "1" if members == 1 else "2-3" if members <= 3 else "4+"
 
 
-def _one_set_reinforced(run: Run, s, out) -> bool:
+def _one_set_reinforced(is_tcs: bool, goal, chain, reason, has_prev) -> bool:
     """Whether the step reinforced one set only, so that the classifiers whose experience rose
     are the set the GA fired on. Two are reinforced at the goal after a drop under TCS (the
     dropped [D] and the new set), and at the goal after a first step without TCS ([A]-1, [A])."""
-    if not bool(out.goal):
+    if not bool(goal):
         return True
-    if run.config.tcs:
-        return not (bool(s.chain) and int(out.reason) not in tcs.CONTINUES)
-    return not bool(s.has_prev)
+    if is_tcs:
+        return not (bool(chain) and int(reason) not in tcs.CONTINUES)
+    return not bool(has_prev)
 
 
 class _Tally:
@@ -389,12 +440,13 @@ class _Tally:
         self.weighted = self.num = 0.0
         self.sets = self.members = 0
 
-    def add(self, hidden: np.ndarray, num: np.ndarray, rows: np.ndarray) -> None:
-        if rows.any():
-            self.weighted += float((hidden[rows] * num[rows]).sum())
-            self.num += float(num[rows].sum())
+    def add(self, weighted: int, num: int, members: int) -> None:
+        """One set, from `_sums`: nothing when it has no members."""
+        if members:
+            self.weighted += float(weighted)
+            self.num += float(num)
             self.sets += 1
-            self.members += int(rows.sum())
+            self.members += members
 
     def mean(self) -> float:
         return self.weighted / self.num if self.num else float("nan")
@@ -403,16 +455,44 @@ class _Tally:
         return self.members / self.sets if self.sets else float("nan")
 
 
+LEAVER_SUMS = 7  # _leaver_sums' counts before its per-action ones
+
+
+def _leaver_sums(k: xcsf.Kernels, aset, pop, obs, mem, next_aset, next_action) -> jax.Array:
+    """Device side, for a continuing TCS step: [member-steps, leavers not matching, leavers not
+    advocating the re-selected action, matching members, their hidden sum, stayers, their hidden
+    sum, then the matching members advocating each env action]. Networks are evaluated from the
+    membranes the step used (`Kernels.evaluation_mem`), actions decoded as the step decodes them
+    (`Kernels.table`)."""
+    cfg = k.config
+    members = aset & pop.alive
+    high, _ = networks.evaluate(cfg.net, pop.net, obs, mem, cfg)
+    match = networks.matches(high)
+    left = members & match
+    act = k.table[networks.decode(high)]
+    stays = left & (act == next_action)
+    h = pop.net.node_alive.sum(axis=-1).astype(jnp.int32)
+    sums = [
+        jnp.sum(members),
+        jnp.sum(members & ~match),
+        jnp.sum(left & ~next_aset),
+        jnp.sum(left),
+        jnp.sum(h * left),
+        jnp.sum(stays),
+        jnp.sum(h * stays),
+    ]
+    per_action = [jnp.sum(left & (act == a)) for a in range(k.n_actions)]
+    return jnp.stack(sums + per_action).astype(jnp.int32)
+
+
 @functools.cache
-def _high_bits(config: XCSFConfig):
-    """Jitted high output bits [C, O] of every network from given membranes (SPEC 2.5-2.7)."""
-    return jax.jit(lambda net, x, mem: networks.evaluate(config.net, net, x, mem, config)[0])
+def _leaver_sums_jit(k: xcsf.Kernels):
+    return jax.jit(functools.partial(_leaver_sums, k))
 
 
-def _count_leavers(run: Run, leave: dict, s, s_next, age: int = 0) -> None:
-    """A continuing TCS step's member-steps and leavers: not matching, or not advocating the
-    re-selected action. Networks are evaluated from the membranes the step used
-    (`Kernels.evaluation_mem`).
+def _add_leavers(leave: dict, sums: np.ndarray, age: int, action: int) -> None:
+    """A continuing TCS step's member-steps and leavers (`_leaver_sums`): not matching, or not
+    advocating the re-selected action `action`.
 
     Where the matching members advocate more than one action, the re-selection (SPEC 4.8) is
     also recorded in ``leave["choices"]`` as (`age`: steps since the set formed, the re-selected
@@ -420,21 +500,17 @@ def _count_leavers(run: Run, leave: dict, s, s_next, age: int = 0) -> None:
     mean hidden neurons of those who stay minus the matching members'), all over
     macroclassifiers. The squared shares sum to the mean share a choice proportional to
     headcount would pick, and such a choice would leave the mean hidden unchanged on average."""
-    members = np.asarray(s.aset & s.pop.alive)
-    high = _high_bits(run.config)(s.pop.net, s.obs, run.kernels.evaluation_mem(s))
-    match = np.asarray(networks.matches(high))
-    leave["member_steps"] += int(members.sum())
-    leave["no_match"] += int((members & ~match).sum())
-    leave["action"] += int((members & match & ~np.asarray(s_next.aset)).sum())
-    left = members & match
-    actions = np.asarray(networks.decode(high))[left]
-    stays = actions == int(s_next.action)
-    if np.unique(actions).size > 1 and stays.any():
-        share = np.bincount(actions) / actions.size
-        hidden = np.asarray(s.pop.net.node_alive)[left].sum(axis=-1)
-        shift = float(hidden[stays].mean() - hidden.mean())
-        chosen = float(share[int(s_next.action)])
-        leave["choices"].append((age, chosen, float(share @ share), shift))
+    sums = [int(v) for v in sums]
+    leave["member_steps"] += sums[0]
+    leave["no_match"] += sums[1]
+    leave["action"] += sums[2]
+    n_left, h_left, n_stays, h_stays = sums[3:LEAVER_SUMS]
+    counts = np.array(sums[LEAVER_SUMS:], np.int64)
+    present = np.flatnonzero(counts)
+    if present.size > 1 and n_stays:
+        share = counts[: present[-1] + 1] / n_left  # as np.bincount of the actions would give
+        shift = h_stays / n_stays - h_left / n_left
+        leave["choices"].append((age, float(share[action]), float(share @ share), shift))
 
 
 def inspect(run: Run, n_states: int = 256) -> list[dict]:

@@ -1,7 +1,6 @@
 """The population diagnostics on a tiny grid run: figures in range and V* from SPEC 5.2."""
 
 import json
-from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -165,14 +164,14 @@ def test_tcs_leavers_are_split_and_the_reselection_is_recorded():
         num=pop.num.at[:4].set(1),
     )
     members = jnp.zeros(pop.capacity, bool).at[:4].set(True)
-    s = SimpleNamespace(aset=members, pop=pop, obs=jnp.array([0.3, 0.6]), mem=None)
     stay = jnp.zeros(pop.capacity, bool).at[jnp.array([0, 3])].set(True)
-    s_next = SimpleNamespace(aset=stay, action=jnp.int32(0))
     leave = {"member_steps": 0, "no_match": 0, "action": 0, "choices": []}
     env, _ = envs.make("gridworld")
     kernels = xcsf.Kernels(env, GridParams(), "gridworld", config, probes=False)
-    run = SimpleNamespace(config=config, kernels=kernels)
-    inspect_population._count_leavers(run, leave, s, s_next, age=2)
+    sums = inspect_population._leaver_sums_jit(kernels)(
+        members, pop, jnp.array([0.3, 0.6]), None, stay, jnp.int32(0)
+    )
+    inspect_population._add_leavers(leave, np.asarray(sums), age=2, action=0)
     (choice,) = leave.pop("choices")
     assert leave == {"member_steps": 4, "no_match": 1, "action": 1}
     assert choice[0] == 2
@@ -194,16 +193,16 @@ def test_set_lives_follow_each_set_from_formation_to_its_end():
     node_alive = np.zeros((4, 3), bool)
     for i, n in enumerate((1, 2, 3, 1)):
         node_alive[i, :n] = True
-    pop = SimpleNamespace(net=SimpleNamespace(node_alive=node_alive))
 
-    def state(members):
-        return SimpleNamespace(aset=np.isin(np.arange(4), members), pop=pop)
+    def state(members):  # the set's size and hidden sum after a step
+        rows = np.isin(np.arange(4), members)
+        return int(rows.sum()), int(node_alive[rows].sum())
 
     lives = inspect_population._SetLives(steps=3)
-    lives.step(state([0, 1, 2]), is_formation=True, done=False)  # [A] forms
-    lives.step(state([2]), is_formation=False, done=False)  # two leave
-    lives.step(state([1, 3]), is_formation=True, done=False)  # it ends; a new set forms
-    lives.step(state([]), is_formation=False, done=True)  # the trial ends with two members
+    lives.step(*state([0, 1, 2]), is_formation=True, done=False)  # [A] forms
+    lives.step(*state([2]), is_formation=False, done=False)  # two leave
+    lives.step(*state([1, 3]), is_formation=True, done=False)  # it ends; a new set forms
+    lives.step(*state([]), is_formation=False, done=True)  # the trial ends with two members
     report = lives.report()
     assert report["sets_followed"] == 2 and report["sets_ending_alone"] == 1
     assert report["alone_formed_hidden"] == 2.0 and report["alone_survivor_hidden"] == 3.0
