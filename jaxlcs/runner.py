@@ -544,15 +544,18 @@ class Run:
         """Step until every seed has run its trials; returns `results()`.
 
         With `checkpoint`, the run saves itself there every `checkpoint_every` seconds and at the
-        end (resume with `Run.load`).
+        end (resume with `Run.load`). Without a progress bar, each of those saves prints one
+        line (trials done, wall time), so that a run in the background shows it is moving.
         """
         start = time.perf_counter()
         last_save = start
+        total = self.total_trials * len(self.seeds)
+        label = desc or f"{self.config.net} {self.env_name}"
         bar = tqdm(
-            total=self.total_trials * len(self.seeds),
+            total=total,
             initial=int(np.minimum(self.trials_done, self.total_trials).sum()),
             disable=not progress,
-            desc=desc or f"{self.config.net} {self.env_name}",
+            desc=label,
             unit="trial",
         )
         while not self.finished.all():
@@ -565,6 +568,13 @@ class Run:
                 start = now
                 self.save(checkpoint)
                 last_save = now
+                if not progress:
+                    done = int(np.minimum(self.trials_done, self.total_trials).sum())
+                    print(
+                        f"{label}: {done} of {total} trials, {self.wall_time:.0f} s; "
+                        f"checkpoint saved",
+                        flush=True,
+                    )
         bar.close()
         self.wall_time += time.perf_counter() - start
         if checkpoint is not None:

@@ -79,6 +79,22 @@ def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs):
     _assert_trees_equal(jax.device_get(resumed.state), jax.device_get(full.state))
 
 
+def test_periodic_checkpoints_print_a_line_without_a_progress_bar(tmp_path, capsys):
+    # checkpoint_every=0: a save (and, with the bar off, a line) after every device call.
+    path = tmp_path / "run.ckpt"
+    run = _run(_cfg("mlp"), [0, 1], 3)
+    run.run(progress=False, checkpoint=path, checkpoint_every=0.0, desc="grid test")
+    lines = capsys.readouterr().out.splitlines()
+    assert lines and all(ln.startswith("grid test: ") for ln in lines)
+    counts = [int(ln.split(": ")[1].split(" of ")[0]) for ln in lines]
+    assert counts == sorted(counts) and counts[-1] <= 2 * run.total_trials
+    assert all(f" of {2 * run.total_trials} trials" in ln for ln in lines)
+    assert Run.load(path).trials_done.tolist() == run.trials_done.tolist()
+    run = _run(_cfg("mlp"), [0, 1], 3)
+    run.run(progress=True, checkpoint=path, checkpoint_every=0.0)  # the bar goes to stderr
+    assert capsys.readouterr().out == ""
+
+
 def test_goal_curves_tell_goal_from_cap():
     """<kind>_goal: a grid trial ends at the goal or at the cap, never both."""
     # Coarse steps and a 10-move cap (optimum 4 moves), so that both endings occur.
