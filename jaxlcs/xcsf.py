@@ -289,13 +289,79 @@ def write_row(
 
 
 def identical(
-    net: Networks, rates: jax.Array | None, net_rows: Networks, rates_rows: jax.Array | None
+    net: Networks,
+    rates: jax.Array | None,
+    net_rows: Networks,
+    rates_rows: jax.Array | None,
+    rows: jax.Array | None = None,
 ) -> jax.Array:
     """[C, Q]: whether network c (and its rates, if given) equals row q, element for element
     (SPEC 1.15; networks are kept canonical, so element-wise equality is network equality).
 
-    All Q rows are compared in one pass over the population, which costs about what one row
-    does: the comparison is bound by reading the population, not by the compares."""
+    With `rows` [C] (bool), only those classifiers are compared (the others are False), and
+    every classifier's weights are first hashed (`_weights_hash`, equal for equal weights):
+    only those whose hash equals an offspring's are compared in full, IDENTICAL_CANDIDATES per
+    offspring at a time, in as many rounds as the most crowded offspring needs (one, unless
+    hashes collide). Same result as comparing everyone, at a fraction of the reads: at
+    N = 20000 the full comparison was nearly all of a GA call's insertion (README, engine
+    benchmark)."""
+    if rows is None:
+        return _identical_dense(net, rates, net_rows, rates_rows)
+    n, q = rows.shape[0], net_rows.weights.shape[0]
+    k = min(IDENTICAL_CANDIDATES, n)
+    hp, hq = _weights_hash(net.weights), _weights_hash(net_rows.weights)
+    candidate = rows[:, None] & (hp[:, None] == hq[None])
+    count = jnp.max(jnp.sum(candidate, axis=0))
+    # Candidate indices per offspring first, then n (out of range: clipped when gathered,
+    # dropped when written).
+    order = jax.vmap(lambda c: jnp.nonzero(c, size=n + k, fill_value=n)[0], in_axes=1)(candidate)
+    rows_q = jax.tree.map(lambda a: jnp.repeat(a, k, axis=0), net_rows)
+    rates_q = None if rates is None else jnp.repeat(rates_rows, k, axis=0)
+
+    def body(carry):
+        i, out = carry
+        idx = jax.lax.dynamic_slice_in_dim(order, i * k, k, axis=1)  # [Q, K]
+        take = lambda a: jnp.take(a, idx.reshape(-1), axis=0, mode="clip")  # noqa: E731
+        net_c = jax.tree.map(take, net)
+        same = _identical_pairs(net_c, None if rates is None else take(rates), rows_q, rates_q)
+        same = same.reshape(q, k) & (idx < n)
+        return i + 1, out.at[idx, jnp.arange(q)[:, None]].set(same, mode="drop")
+
+    init = (jnp.int32(0), jnp.zeros((n, q), bool))
+    _, out = jax.lax.while_loop(lambda c: c[0] * k < count, body, init)
+    return out
+
+
+# Population rows per offspring that `identical` compares in full per round after hashing: an
+# offspring has at most one alive twin (twins merge), so more candidates mean hash collisions.
+IDENTICAL_CANDIDATES = 8
+
+
+def _weights_hash(w: jax.Array) -> jax.Array:
+    """[R, ...] float32 -> [R] uint32, equal for rows whose weights are equal under ==: the bit
+    patterns (with -0 and anything == 0 as +0) times per-position odd constants, summed modulo
+    2^32. Integer sums are exact in any order, so equal rows hash alike however XLA sums."""
+    w = jnp.where(w == 0.0, 0.0, w).reshape(w.shape[0], -1)
+    bits = jax.lax.bitcast_convert_type(w, jnp.uint32)
+    mult = (2 * jnp.arange(bits.shape[1], dtype=jnp.uint32) + 1) * jnp.uint32(0x9E3779B1)
+    return jnp.sum(bits * mult, axis=1, dtype=jnp.uint32)
+
+
+def _identical_pairs(net, rates, net_rows, rates_rows) -> jax.Array:
+    """[R]: whether row r of `net` (and `rates`) equals row r of `net_rows` (`rates_rows`)."""
+    pairs = list(zip(jax.tree.leaves(net), jax.tree.leaves(net_rows), strict=True))
+    if rates is not None:
+        pairs.append((rates, rates_rows))
+    eq = None
+    for a, r in pairs:
+        same = jnp.all((a == r).reshape(a.shape[0], -1), axis=1)
+        eq = same if eq is None else eq & same
+    return eq
+
+
+def _identical_dense(net, rates, net_rows, rates_rows) -> jax.Array:
+    """`identical` by comparing every classifier with every row, in one pass over the
+    population (Q rows cost about what one does: reading the population bounds it)."""
     pairs = list(zip(jax.tree.leaves(net), jax.tree.leaves(net_rows), strict=True))
     if rates is not None:
         pairs.append((rates, rates_rows))
@@ -813,7 +879,9 @@ def insert_offspring(
     flat_rates = rates_rows.reshape(2 * n_events, -1) if merge_rates else None
     # Equality with the population as it was and among the offspring, computed once. A slot
     # written during this call holds offspring src[c], so its equality is that offspring's.
-    eq_pop = identical(pop.net, pop.rates if merge_rates else None, flat, flat_rates)
+    eq_pop = identical(
+        pop.net, pop.rates if merge_rates else None, flat, flat_rates, rows=pop.alive
+    )
     eq_off = identical(flat, flat_rates, flat, flat_rates)
     src = jnp.full(pop.alive.shape, -1, jnp.int32)
     born = jnp.zeros_like(pop.alive)

@@ -191,6 +191,44 @@ def test_insert_offspring_merges_identical_and_inserts_new():
     assert float(out.ts[4]) == 5.0 and float(out.fitness[4]) == pytest.approx(0.001)
 
 
+@pytest.mark.parametrize("net_kind", ["snn", "mlp"])
+def test_identical_by_hash_equals_comparing_everyone(net_kind):
+    """`identical(..., rows=)` hashes the weights and compares only the candidates; its result
+    must be the every-classifier comparison's masked by `rows`: offspring with an alive twin, a
+    dead twin only, twins differing in one weight or one link, a weight of -0.0 against 0.0,
+    more twins than the candidates per round, and with and without the rates."""
+    cfg = XCSFConfig(net=net_kind, max_hidden=4)
+    n = 300
+    net, rates = random_networks(jax.random.PRNGKey(3), n, cfg, 2, n_hidden=2)
+    crowd = xcsf.IDENTICAL_CANDIDATES + 5
+    net = jax.tree.map(lambda a: a.at[200 : 200 + crowd].set(a[200]), net)  # many twins of 200
+    rates = rates.at[200 : 200 + crowd].set(rates[200])
+    net = net.replace(weights=net.weights.at[7, 0, 0].set(0.0))
+    alive = jnp.ones(n, bool).at[11].set(False).at[205].set(False)
+    pick = jnp.array([5, 11, 7, 30, 40, 200, 9])
+    rows = jax.tree.map(lambda a: a[pick], net)
+    rows = rows.replace(
+        weights=rows.weights.at[2, 0, 0].set(-0.0).at[3, 0, 1].add(0.125),
+        enabled=rows.enabled.at[4, 0, 0].set(~rows.enabled[4, 0, 0]),
+    )
+    rates_rows = rates[pick].at[6, 0].mul(2.0)  # offspring 6 differs in its rates only
+    for r, rr in ((None, None), (rates, rates_rows)):
+        want = alive[:, None] & xcsf.identical(net, r, rows, rr)  # every classifier compared
+        got = jax.jit(lambda a, r=r, rr=rr: xcsf.identical(net, r, rows, rr, rows=a))(alive)
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+        hits = {tuple(h) for h in np.argwhere(np.asarray(got)).tolist()}
+        assert {(5, 0), (7, 2), (200, 5)} <= hits  # twins, -0.0 == 0.0, the crowded one
+        assert not any(c == 11 for c, _ in hits)  # a dead twin does not count
+        assert sum(q == 5 for _, q in hits) == crowd - 1  # all alive twins, over several rounds
+        assert not any(q in (1, 3, 4) for _, q in hits)
+        assert any(q == 6 for _, q in hits) == (r is None)
+    # Under vmap over seeds (the runner's insert), each seed gets its own result.
+    alive2 = jnp.stack([alive, alive.at[200:].set(False)])
+    got = jax.vmap(lambda a: xcsf.identical(net, None, rows, None, rows=a))(alive2)
+    want = alive2[:, :, None] & xcsf.identical(net, None, rows, None)[None]
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
 def _insert_one_by_one(pop, key, net_rows, rates_rows, pred_w_rows, params, valid, cfg, merge):
     """Reference for `insert_offspring`: every offspring compared afresh with the population as
     it is at that moment (SPEC 1.15), then written, then deletion after each event's pair."""
