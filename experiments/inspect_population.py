@@ -342,7 +342,7 @@ def _set_record(k: xcsf.Kernels):
 
 
 def _reselections(choices: list[tuple], steps: int) -> list[dict]:
-    """`_count_leavers`' re-selection records averaged by steps since formation, 1 to steps - 1:
+    """`_add_leavers`' re-selection records averaged by steps since formation, 1 to steps - 1:
     how many, the re-selected action's mean share of the members, the mean share a
     headcount-proportional choice would give, and the mean hidden shift of the stayers."""
     rows = np.array(choices, float).reshape(-1, 4)
@@ -483,11 +483,6 @@ def _leaver_sums(k: xcsf.Kernels, aset, pop, obs, mem, next_aset, next_action) -
     ]
     per_action = [jnp.sum(left & (act == a)) for a in range(k.n_actions)]
     return jnp.stack(sums + per_action).astype(jnp.int32)
-
-
-@functools.cache
-def _leaver_sums_jit(k: xcsf.Kernels):
-    return jax.jit(functools.partial(_leaver_sums, k))
 
 
 def _add_leavers(leave: dict, sums: np.ndarray, age: int, action: int) -> None:

@@ -1,5 +1,6 @@
 """The population diagnostics on a tiny grid run: figures in range and V* from SPEC 5.2."""
 
+import functools
 import json
 
 import jax
@@ -168,7 +169,7 @@ def test_tcs_leavers_are_split_and_the_reselection_is_recorded():
     leave = {"member_steps": 0, "no_match": 0, "action": 0, "choices": []}
     env, _ = envs.make("gridworld")
     kernels = xcsf.Kernels(env, GridParams(), "gridworld", config, probes=False)
-    sums = inspect_population._leaver_sums_jit(kernels)(
+    sums = jax.jit(functools.partial(inspect_population._leaver_sums, kernels))(
         members, pop, jnp.array([0.3, 0.6]), None, stay, jnp.int32(0)
     )
     inspect_population._add_leavers(leave, np.asarray(sums), age=2, action=0)
