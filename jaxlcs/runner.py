@@ -200,29 +200,40 @@ def _build(
             "as_size": take(pop.as_size),
         }
 
-    def insert_one(s, net_rows, rates, pred_w, params, valid):
+    def insert_rows(s, net_rows, rates, pred_w, params, valid):
+        # One seed's insertion, its networks not written: (state, slots), `xcsf.write_networks`.
         key = jax.random.fold_in(s.key, 0x47A)
-        pop, born = xcsf.insert_offspring(
-            s.pop,
-            key,
-            net_rows,
-            rates,
-            pred_w,
-            params,
-            valid,
-            config,
-            config.merge_on == "genome",
+        merge_rates = config.merge_on == "genome"
+        pop, born, slots = xcsf.insert_offspring_rows(
+            s.pop, key, net_rows, rates, pred_w, params, valid, config, merge_rates
         )
-        return k.forget_born(s.replace(pop=pop), born)
+        return k.forget_born(s.replace(pop=pop), born), slots
+
+    def insert_one(s, net_rows, *rest):
+        s, slots = insert_rows(s, net_rows, *rest)
+        flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
+        return s.replace(pop=s.pop.replace(net=xcsf.write_networks(s.pop.net, slots, flat)))
 
     def insert_at(state, seed, *rows):
         # One seed's insertion on the (device's share of the) batched state: seed [1] its index
         # there, rows [1, ...] its offspring. Its slice goes in and the result is written back
-        # (the state is donated), which costs about two seeds' insertion, not S.
+        # (the state is donated), except for the networks, the bulk of it: they are only read
+        # (`xcsf.identical`), and the offspring's are written into the batched arrays.
         i = seed[0]
-        one = jax.tree.map(lambda a: a[i], state)
-        new = insert_one(one, *jax.tree.map(lambda a: a[0], rows))
-        return jax.tree.map(lambda a, b: a.at[i].set(b), state, new)
+        net_rows, *rest_rows = jax.tree.map(lambda a: a[0], rows)
+        nets = state.pop.net
+        rest = state.replace(pop=state.pop.replace(net=None))
+        one = jax.tree.map(lambda a: a[i], rest)
+        one = one.replace(pop=one.pop.replace(net=jax.tree.map(lambda a: a[i], nets)))
+        new, slots = insert_rows(one, net_rows, *rest_rows)
+        new = new.replace(pop=new.pop.replace(net=None))
+        rest = jax.tree.map(lambda a, b: a.at[i].set(b), rest, new)
+        flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
+        for q in range(slots.shape[0]):  # in order, as `xcsf.write_networks`
+            nets = jax.tree.map(
+                lambda a, r, q=q: a.at[i, slots[q]].set(r[q], mode="drop"), nets, flat
+            )
+        return rest.replace(pop=rest.pop.replace(net=nets))
 
     one_seed = jax.eval_shape(init_one, jax.random.PRNGKey(0))
     layout = _OutLayout.of(jax.eval_shape(k.step, one_seed)[1])
@@ -486,8 +497,10 @@ class Run:
         rounds = max(len(q) for q in queues)
         by_seed = self.insert_seed_by_seed
         if by_seed is None:
-            # A call for one seed costs about two seeds' insertion (its slice goes in and out;
-            # measured at N = 2000 and 20000), a call for all costs one per seed.
+            # A call for one seed cost about two seeds' insertion when its whole slice went in
+            # and out (measured at N = 2000 and 20000), a call for all costs one per seed. Since
+            # `insert_at` writes the networks in place, seed by seed was also faster with most
+            # seeds inserting (docs: README, engine benchmark); the threshold is kept as it was.
             by_seed = 2 * rounds < share
         if not by_seed:
             self.state = self._insert(self.state, *rows)

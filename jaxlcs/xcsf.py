@@ -874,6 +874,37 @@ def insert_offspring(
     classifier's numerosity; otherwise it takes a free slot. After each event's pair, delete
     while sum(num) > N. Returns (pop, born) with born [C] the slots that now hold a new classifier.
     """
+    pop, born, slots = insert_offspring_rows(
+        pop, key, net_rows, rates_rows, pred_w_rows, params, valid, config, merge_rates
+    )
+    flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
+    return pop.replace(net=write_networks(pop.net, slots, flat)), born
+
+
+def write_networks(net: Networks, slots: jax.Array, rows: Networks) -> Networks:
+    """`net` with rows[q] written to slot slots[q], q in order (a later write to a slot wins);
+    a slot >= capacity writes nothing."""
+    for q in range(slots.shape[0]):
+        net = jax.tree.map(lambda a, r, q=q: a.at[slots[q]].set(r[q], mode="drop"), net, rows)
+    return net
+
+
+def insert_offspring_rows(
+    pop: Population,
+    key: jax.Array,
+    net_rows: Networks,
+    rates_rows: jax.Array,
+    pred_w_rows: jax.Array,
+    params: jax.Array,
+    valid: jax.Array,
+    config: XCSFConfig,
+    merge_rates: bool,
+) -> tuple[Population, jax.Array, jax.Array]:
+    """`insert_offspring` except that the networks are not written: returns (pop with its old
+    `net`, born, slots [2E]: where each offspring's network goes, in order, capacity for none),
+    for `write_networks`. Nothing here reads a network written during the call, so writing them
+    afterwards gives `insert_offspring`'s result; a caller holding the networks elsewhere (one
+    seed's rows of a batched population) writes them there without copying them."""
     n_events = valid.shape[0]
     flat = jax.tree.map(lambda a: a.reshape((2 * n_events,) + a.shape[2:]), net_rows)
     flat_rates = rates_rows.reshape(2 * n_events, -1) if merge_rates else None
@@ -885,6 +916,7 @@ def insert_offspring(
     eq_off = identical(flat, flat_rates, flat, flat_rates)
     src = jnp.full(pop.alive.shape, -1, jnp.int32)
     born = jnp.zeros_like(pop.alive)
+    slots = []
     cap = pop.capacity
     for e in range(n_events):
         for j in range(2):
@@ -899,9 +931,12 @@ def insert_offspring(
             )
             slot = jnp.where(ok & (same < 0), first_free(pop.alive), cap)
             err, fit, as_size, ts = (params[e, j, k] for k in range(4))
+            net = pop.net
             pop = write_row(pop, slot, row, rates, pred_w_rows[e, j], err, fit, as_size, ts)
+            pop = pop.replace(net=net)  # written by the caller (`write_networks`)
+            slots.append(slot)
             born = born.at[slot].set(True, mode="drop")
             src = src.at[slot].set(q, mode="drop")
         key, sub = jax.random.split(key)
         pop = delete_until_full(pop, sub, config.N, config)
-    return pop, born & pop.alive
+    return pop, born & pop.alive, jnp.stack(slots).astype(jnp.int32)
