@@ -248,7 +248,7 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
     hidden = np.asarray(pop.net.node_alive[seed_index]).sum(axis=-1)
     num, alive = np.asarray(pop.num[seed_index]), np.asarray(pop.alive[seed_index])
     population = _Tally()
-    population.add(*(int(v) for v in _sums(hidden, num, alive, np)))
+    population.add(_sums(hidden, num, alive, np))
     formed, reinforced, parents = _Tally(), _Tally(), []
     ga_sets = {b: _Tally() for b in GA_SET_BINS}
     leave = {"member_steps": 0, "no_match": 0, "action": 0, "choices": []}
@@ -261,11 +261,11 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
             r = {name: v[t] for name, v in rows.items()}
             fired = np.flatnonzero(r["ga"])
             parents.extend(r["parent_hidden"][fired].ravel().tolist())
-            reinforced.add(*(int(v) for v in r["reinforced"]))
+            reinforced.add(r["reinforced"])
             if fired.size == 1 and _one_set_reinforced(
                 is_tcs, r["goal"], r["chain"], r["reason"], r["has_prev"]
             ):
-                ga_sets[_size_bin(int(r["reinforced"][2]))].add(*(int(v) for v in r["reinforced"]))
+                ga_sets[_size_bin(int(r["reinforced"][2]))].add(r["reinforced"])
             done, is_formation = bool(r["done"]), bool(r["formation"])
             age = lives.age
             if is_tcs:
@@ -273,7 +273,7 @@ def set_profile(run: Run, seed_index: int = 0, n_trials: int = 10, key: int = 50
             if done:
                 continue  # the state after is the next trial's start
             if is_formation:
-                formed.add(*(int(v) for v in r["formed"]))
+                formed.add(r["formed"])
             if is_tcs and bool(r["chain"]) and int(r["reason"]) in tcs.CONTINUES:
                 _add_leavers(leave, r["leavers"], age, int(r["action"]))
     steps = leave["member_steps"]
@@ -440,8 +440,9 @@ class _Tally:
         self.weighted = self.num = 0.0
         self.sets = self.members = 0
 
-    def add(self, weighted: int, num: int, members: int) -> None:
-        """One set, from `_sums`: nothing when it has no members."""
+    def add(self, sums) -> None:
+        """One set, from `_sums` (weighted, num, members): nothing when it has no members."""
+        weighted, num, members = (int(v) for v in sums)
         if members:
             self.weighted += float(weighted)
             self.num += float(num)

@@ -50,6 +50,9 @@ _TRIAL_KIND = {xcsf.EXPLORE: "explore", xcsf.EXPLOIT: "exploit", xcsf.PROBE: "pr
 CHECKPOINT_VERSION = 2  # 2: SeedState gained the TCS fields
 
 
+_INSERT_KEY = 0x47A  # folded into a seed's key for the deletions of an insertion
+
+
 def _host_rng(seed: int) -> np.random.Generator:
     """The GA's numpy Generator of a run seed (a stream apart from the device keys)."""
     return np.random.default_rng([int(seed), 0x6A61786C])
@@ -200,19 +203,12 @@ def _build(
             "as_size": take(pop.as_size),
         }
 
-    def insert_rows(s, net_rows, rates, pred_w, params, valid):
-        # One seed's insertion, its networks not written: (state, slots), `xcsf.write_networks`.
-        key = jax.random.fold_in(s.key, 0x47A)
-        merge_rates = config.merge_on == "genome"
-        pop, born, slots = xcsf.insert_offspring_rows(
-            s.pop, key, net_rows, rates, pred_w, params, valid, config, merge_rates
-        )
-        return k.forget_born(s.replace(pop=pop), born), slots
+    merge_rates = config.merge_on == "genome"
 
-    def insert_one(s, net_rows, *rest):
-        s, slots = insert_rows(s, net_rows, *rest)
-        flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
-        return s.replace(pop=s.pop.replace(net=xcsf.write_networks(s.pop.net, slots, flat)))
+    def insert_one(s, *rows):
+        key = jax.random.fold_in(s.key, _INSERT_KEY)
+        pop, born = xcsf.insert_offspring(s.pop, key, *rows, config, merge_rates)
+        return k.forget_born(s.replace(pop=pop), born)
 
     def insert_at(state, seed, *rows):
         # One seed's insertion on the (device's share of the) batched state: seed [1] its index
@@ -225,14 +221,14 @@ def _build(
         rest = state.replace(pop=state.pop.replace(net=None))
         one = jax.tree.map(lambda a: a[i], rest)
         one = one.replace(pop=one.pop.replace(net=jax.tree.map(lambda a: a[i], nets)))
-        new, slots = insert_rows(one, net_rows, *rest_rows)
+        key = jax.random.fold_in(one.key, _INSERT_KEY)
+        pop, born, slots = xcsf.insert_offspring_rows(
+            one.pop, key, net_rows, *rest_rows, config, merge_rates
+        )
+        new = k.forget_born(one.replace(pop=pop), born)
         new = new.replace(pop=new.pop.replace(net=None))
         rest = jax.tree.map(lambda a, b: a.at[i].set(b), rest, new)
-        flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
-        for q in range(slots.shape[0]):  # in order, as `xcsf.write_networks`
-            nets = jax.tree.map(
-                lambda a, r, q=q: a.at[i, slots[q]].set(r[q], mode="drop"), nets, flat
-            )
+        nets = xcsf.write_networks(nets, slots, net_rows, seed=i)
         return rest.replace(pop=rest.pop.replace(net=nets))
 
     one_seed = jax.eval_shape(init_one, jax.random.PRNGKey(0))
@@ -564,9 +560,13 @@ class Run:
         last_save = start
         total = self.total_trials * len(self.seeds)
         label = desc or f"{self.config.net} {self.env_name}"
+
+        def done() -> int:
+            return int(np.minimum(self.trials_done, self.total_trials).sum())
+
         bar = tqdm(
             total=total,
-            initial=int(np.minimum(self.trials_done, self.total_trials).sum()),
+            initial=done(),
             disable=not progress,
             desc=label,
             unit="trial",
@@ -582,9 +582,8 @@ class Run:
                 self.save(checkpoint)
                 last_save = now
                 if not progress:
-                    done = int(np.minimum(self.trials_done, self.total_trials).sum())
                     print(
-                        f"{label}: {done} of {total} trials, {self.wall_time:.0f} s; "
+                        f"{label}: {done()} of {total} trials, {self.wall_time:.0f} s; "
                         f"checkpoint saved",
                         flush=True,
                     )

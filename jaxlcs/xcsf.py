@@ -260,7 +260,7 @@ def first_free(alive: jax.Array) -> jax.Array:
 def write_row(
     pop: Population,
     i: jax.Array,
-    net_row: Networks,
+    net_row: Networks | None,
     rates_row: jax.Array,
     pred_w_row: jax.Array,
     error: jax.Array,
@@ -269,13 +269,14 @@ def write_row(
     ts: jax.Array,
 ) -> Population:
     """Place a new classifier (num 1, exp 0) in slot i. An index >= capacity writes nothing, so
-    callers skip a write with `jnp.where(ok, slot, capacity)` instead of selecting whole arrays."""
+    callers skip a write with `jnp.where(ok, slot, capacity)` instead of selecting whole arrays.
+    With `net_row` None the networks are left as they are (`insert_offspring_rows`)."""
 
     def put(a, v):
         return a.at[i].set(v, mode="drop")
 
     return pop.replace(
-        net=jax.tree.map(put, pop.net, net_row),
+        net=pop.net if net_row is None else jax.tree.map(put, pop.net, net_row),
         rates=put(pop.rates, rates_row),
         pred_w=put(pop.pred_w, pred_w_row),
         error=put(pop.error, error),
@@ -349,27 +350,32 @@ def _weights_hash(w: jax.Array) -> jax.Array:
 
 def _identical_pairs(net, rates, net_rows, rates_rows) -> jax.Array:
     """[R]: whether row r of `net` (and `rates`) equals row r of `net_rows` (`rates_rows`)."""
-    pairs = list(zip(jax.tree.leaves(net), jax.tree.leaves(net_rows), strict=True))
-    if rates is not None:
-        pairs.append((rates, rates_rows))
-    eq = None
-    for a, r in pairs:
-        same = jnp.all((a == r).reshape(a.shape[0], -1), axis=1)
-        eq = same if eq is None else eq & same
-    return eq
+
+    def same(a, r):
+        return jnp.all((a == r).reshape(a.shape[0], -1), axis=1)
+
+    return _all_leaves(same, net, rates, net_rows, rates_rows)
 
 
 def _identical_dense(net, rates, net_rows, rates_rows) -> jax.Array:
     """`identical` by comparing every classifier with every row, in one pass over the
     population (Q rows cost about what one does: reading the population bounds it)."""
+
+    def same(a, r):
+        eq = a[:, None] == r[None]
+        return jnp.all(eq.reshape(eq.shape[:2] + (-1,)), axis=2)
+
+    return _all_leaves(same, net, rates, net_rows, rates_rows)
+
+
+def _all_leaves(same, net, rates, net_rows, rates_rows) -> jax.Array:
+    """`same(a, r)` of every network leaf (and the rates, if given) against its rows, and-ed."""
     pairs = list(zip(jax.tree.leaves(net), jax.tree.leaves(net_rows), strict=True))
     if rates is not None:
         pairs.append((rates, rates_rows))
     eq = None
     for a, r in pairs:
-        same = a[:, None] == r[None]
-        same = jnp.all(same.reshape(same.shape[:2] + (-1,)), axis=2)
-        eq = same if eq is None else eq & same
+        eq = same(a, r) if eq is None else eq & same(a, r)
     return eq
 
 
@@ -877,15 +883,20 @@ def insert_offspring(
     pop, born, slots = insert_offspring_rows(
         pop, key, net_rows, rates_rows, pred_w_rows, params, valid, config, merge_rates
     )
-    flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
-    return pop.replace(net=write_networks(pop.net, slots, flat)), born
+    return pop.replace(net=write_networks(pop.net, slots, net_rows)), born
 
 
-def write_networks(net: Networks, slots: jax.Array, rows: Networks) -> Networks:
-    """`net` with rows[q] written to slot slots[q], q in order (a later write to a slot wins);
-    a slot >= capacity writes nothing."""
+def write_networks(
+    net: Networks, slots: jax.Array, net_rows: Networks, seed: jax.Array | None = None
+) -> Networks:
+    """`net` with offspring q's network (net_rows [E, 2, ...] as `insert_offspring` takes them,
+    q = 2e + j) written to slot slots[q], q in order (a later write to a slot wins); a slot >=
+    capacity writes nothing. With `seed`, `net` has a leading seed axis and the rows go to that
+    seed's slots, in place (`Run._insert_at`)."""
+    rows = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
     for q in range(slots.shape[0]):
-        net = jax.tree.map(lambda a, r, q=q: a.at[slots[q]].set(r[q], mode="drop"), net, rows)
+        at = slots[q] if seed is None else (seed, slots[q])
+        net = jax.tree.map(lambda a, r, q=q, at=at: a.at[at].set(r[q], mode="drop"), net, rows)
     return net
 
 
@@ -921,7 +932,6 @@ def insert_offspring_rows(
     for e in range(n_events):
         for j in range(2):
             q = 2 * e + j
-            row = jax.tree.map(lambda leaf, q=q: leaf[q], flat)
             rates = rates_rows[e, j]
             eq = pop.alive & jnp.where(src >= 0, eq_off[jnp.maximum(src, 0), q], eq_pop[:, q])
             same = jnp.where(jnp.any(eq), jnp.argmax(eq), -1).astype(jnp.int32)
@@ -931,9 +941,8 @@ def insert_offspring_rows(
             )
             slot = jnp.where(ok & (same < 0), first_free(pop.alive), cap)
             err, fit, as_size, ts = (params[e, j, k] for k in range(4))
-            net = pop.net
-            pop = write_row(pop, slot, row, rates, pred_w_rows[e, j], err, fit, as_size, ts)
-            pop = pop.replace(net=net)  # written by the caller (`write_networks`)
+            # The network is written by the caller (`write_networks`).
+            pop = write_row(pop, slot, None, rates, pred_w_rows[e, j], err, fit, as_size, ts)
             slots.append(slot)
             born = born.at[slot].set(True, mode="drop")
             src = src.at[slot].set(q, mode="drop")
