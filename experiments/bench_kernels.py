@@ -10,7 +10,9 @@ C = 2000 for one seed, and S = 16 seeds x C = 2000 through `jax.vmap`. Each figu
 (and min) over rounds of one call's wall time after warm-up, with `block_until_ready`; the variants
 are timed in interleaved rounds so that load from other processes hits them alike. The previous
 population kernel (`_previous_evaluate`, classifier-last blocks of 32) runs beside the current one
-at every size, and the ratios of their medians close the table. Alongside:
+at every size, and the ratios of their medians close the table. The native kernel
+(`jaxlcs.native`, XCSFConfig.snn_kernel; equal results bit for bit, checked before timing) runs
+beside them on one thread and on XLA's CPU thread pool, where it builds. Alongside:
 the machine, the load average, the floor set by reading the network tensors once (measured
 streaming-read bandwidth) and the padded dense FLOPs. Results go to results/bench_kernels/.
 
@@ -40,7 +42,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.common import machine_info
-from jaxlcs import mlp, snn
+from jaxlcs import mlp, native, snn
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import N_OUTPUTS, Networks, random_networks
 from jaxlcs.snn import SNNParams, SNNState
@@ -50,6 +52,18 @@ MAX_HIDDEN = 16
 OUT_DIR = Path("results/bench_kernels")
 PREVIOUS = "previous snn.evaluate (classifier-last blocks of 32)"
 CURRENT = f"snn.evaluate (tiles of {snn.LANES}, chunk={snn.DEFAULT_CHUNK})"
+NATIVE_1 = "native kernel (jaxlcs.native), 1 thread"
+NATIVE_POOL = "native kernel (jaxlcs.native), XLA's thread pool"
+
+
+def native_available() -> bool:
+    """Whether the native LIF kernel builds here (if not, its rows are left out, with why)."""
+    try:
+        native.ensure()
+    except native.NativeUnavailable as e:
+        print(f"native kernel left out: {e}")
+        return False
+    return True
 
 
 def population(key: jax.Array, n: int, kind: str) -> Networks:
@@ -181,7 +195,8 @@ def stack(tree, n: int):
 
 def build_cases(quick: bool) -> tuple[list[dict], dict]:
     key = jax.random.PRNGKey(0)
-    params = snn.SNNParams.from_config(XCSFConfig())
+    params = snn.SNNParams.from_config(XCSFConfig(snn_kernel="xla"))
+    native_ok = native_available()
     x = jnp.array([0.3, 0.7], jnp.float32)
     cases: list[dict] = []
     inputs = {}
@@ -196,6 +211,10 @@ def build_cases(quick: bool) -> tuple[list[dict], dict]:
         snn_args = (net_s, x, state, params)
         add(PREVIOUS, "snn", c, 1, _previous_evaluate, snn_args)
         add(CURRENT, "snn", c, 1, snn.evaluate, snn_args)
+        if native_ok:
+            for threads, label in ((1, NATIVE_1), (0, NATIVE_POOL)):
+                native_args = snn_args[:3] + (params.replace(native=True, threads=threads),)
+                add(label, "snn", c, 1, snn.evaluate, native_args)
         chunks = () if quick else (32, 64, 256)
         for chunk in chunks:
             add(
@@ -237,14 +256,20 @@ def build_cases(quick: bool) -> tuple[list[dict], dict]:
             n_seeds = 16
             xs = jnp.broadcast_to(x, (n_seeds, N_IN))
             seed_args = (stack(net_s, n_seeds), xs, stack(state, n_seeds), params)
-            for name, fn in ((PREVIOUS, _previous_evaluate), (CURRENT, snn.evaluate)):
+            variants = [(PREVIOUS, _previous_evaluate, params), (CURRENT, snn.evaluate, params)]
+            if native_ok:
+                variants += [
+                    (label, snn.evaluate, params.replace(native=True, threads=threads))
+                    for threads, label in ((1, NATIVE_1), (0, NATIVE_POOL))
+                ]
+            for name, fn, p in variants:
                 add(
                     f"vmap over seeds of {name}",
                     "snn",
                     c,
                     n_seeds,
                     jax.vmap(fn, in_axes=(0, 0, 0, None)),
-                    seed_args,
+                    seed_args[:3] + (p,),
                 )
             add(
                 "vmap over seeds of mlp.evaluate",
@@ -365,7 +390,7 @@ def main(argv: list[str] | None = None) -> dict:
     # Every SNN variant of one size computes the same spike counts, and the population kernels
     # (current and previous) the same new state, bit for bit: check before timing.
     for c, (net, x, state) in inputs.items():
-        want = snn.evaluate(net, x, state, snn.SNNParams.from_config(XCSFConfig()))
+        want = snn.evaluate(net, x, state, snn.SNNParams.from_config(XCSFConfig(snn_kernel="xla")))
         for case in cases:
             if case["kind"] == "snn" and case["C"] == c and case["S"] == 1:
                 got = case.pop("out")
@@ -408,6 +433,16 @@ def main(argv: list[str] | None = None) -> dict:
                     f"{key}: previous {old['median_ms']:.2f} ms, current {row['median_ms']:.2f} "
                     f"ms (median), current/previous {ratios[key]:.2f}"
                 )
+    native_ratios = {}
+    for row in rows:
+        for prefix in ("", "vmap over seeds of "):
+            for label in (NATIVE_1, NATIVE_POOL):
+                if row["name"] == prefix + label:
+                    name = prefix + CURRENT
+                    xla = next(r for r in rows if r["name"] == name and r["C"] == row["C"])
+                    key = f"S={row['S']} C={row['C']} {label}"
+                    native_ratios[key] = row["median_ms"] / xla["median_ms"]
+                    print(f"{key}: {row['median_ms']:.2f} ms, native/XLA {native_ratios[key]:.2f}")
     print(
         f"floor at C=20000: reading {floor['network_bytes'] / 1e6:.1f} MB of weights+mask once "
         f"takes {floor['read_once_ms_min']:.2f} ms at best ({floor['read_bandwidth_GBps_best']:.1f}"
@@ -438,6 +473,7 @@ def main(argv: list[str] | None = None) -> dict:
         "population": {"inputs": N_IN, "max_hidden": MAX_HIDDEN, "alive_hidden": "1-5"},
         "results": rows,
         "current_over_previous": ratios,
+        "native_over_xla": native_ratios,
         "floor_C20000": floor,
         "profile_C20000": profile,
     }

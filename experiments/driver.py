@@ -212,16 +212,25 @@ def _json(obj) -> dict:
     return json.loads(json.dumps(dataclasses.asdict(obj)))
 
 
+# Config fields that choose how a run computes, not what: the results are equal bit for bit
+# (tests/jaxlcs/test_native.py), so a result or checkpoint is reused across them.
+EXECUTION_FIELDS = ("snn_kernel", "snn_kernel_threads")
+
+
+def _config_settings(config: dict) -> dict:
+    return {k: v for k, v in config.items() if k not in EXECUTION_FIELDS}
+
+
 def _settings(config: XCSFConfig, env: str, env_params, n_trials: int, n_seeds: int) -> tuple:
     """What a finished result or a checkpoint must share with a spec to be reused."""
-    return _json(config), env, _json(env_params), n_trials, n_seeds
+    return _config_settings(_json(config)), env, _json(env_params), n_trials, n_seeds
 
 
 def _entry_settings(entry: dict, legacy_params=None) -> tuple:
     """`_settings` of a finished summary entry. A config field the entry predates counts as its
     default; an entry without env params counts as run with `legacy_params` (None: unknown, which
     matches nothing)."""
-    config = {**_json(XCSFConfig()), **entry.get("config", {})}
+    config = _config_settings({**_json(XCSFConfig()), **entry.get("config", {})})
     if "env_params" in entry:
         params = entry["env_params"]
     else:

@@ -18,6 +18,7 @@ CONNECTION_SELECTION = ("per_link", "per_network")
 TCS_MEMBRANES = ("persist", "reset")
 TCS_RESELECTIONS = ("action", "member")
 SNN_INPUTS = ("neurons", "current")
+SNN_KERNELS = ("auto", "native", "xla")
 
 
 def _check_range(name: str, value, lo, hi, lo_open=False, hi_open=False) -> None:
@@ -82,6 +83,14 @@ class XCSFConfig:
     # to the hidden neurons as currents (weighted by the input links, every sub-step) and leaves
     # the input membranes unused: an ablation, to measure what that quantisation costs.
     snn_input: str = "neurons"
+    # Which code runs the LIF population kernel (jaxlcs.native): "auto" the native CPU kernel
+    # where it builds (else XLA's, with a warning), "native" it or an error, "xla" XLA's. The
+    # results are equal bit for bit; only the speed differs.
+    snn_kernel: str = "auto"
+    # Threads the native kernel may use on a large population (chunks of 1024 classifiers): 0 =
+    # as many as XLA's CPU thread pool has (one per core), 1 = one. The results do not depend on
+    # it (each classifier is computed alone).
+    snn_kernel_threads: int = 0
     # Topology (SPEC 2.1, 2.8, 3.4)
     initial_hidden: int = 1
     max_hidden: int = 16
@@ -147,6 +156,8 @@ class XCSFConfig:
         _check_int("window", self.window, 1, 64)
         _check_int("high_spikes", self.high_spikes, 1, self.window)
         _check_choice("snn_input", self.snn_input, SNN_INPUTS)
+        _check_choice("snn_kernel", self.snn_kernel, SNN_KERNELS)
+        _check_int("snn_kernel_threads", self.snn_kernel_threads, 0, 1024)
         _check_int("max_hidden", self.max_hidden, 1, 256)
         _check_int("initial_hidden", self.initial_hidden, 1, self.max_hidden)
         _check_range("birth_link_p", self.birth_link_p, 0.0, 1.0)

@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxlcs import native
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import N_OUTPUTS, Networks
 
@@ -75,6 +76,11 @@ class SNNParams:
     # XCSFConfig.snn_input == "current": the input values drive the hidden neurons directly
     # (weighted by the input links, every sub-step) instead of through LIF input neurons.
     input_current: bool = struct.field(pytree_node=False, default=False)
+    # `evaluate` runs the native CPU kernel (`jaxlcs.native`, XCSFConfig.snn_kernel): equal
+    # results, bit for bit.
+    native: bool = struct.field(pytree_node=False, default=False)
+    # Threads of the native kernel (XCSFConfig.snn_kernel_threads): 0 = XLA's CPU thread pool.
+    threads: int = struct.field(pytree_node=False, default=0)
 
     @classmethod
     def from_config(cls, config: XCSFConfig) -> SNNParams:
@@ -92,6 +98,8 @@ class SNNParams:
             window=config.window,
             high_spikes=config.high_spikes,
             input_current=config.snn_input == "current",
+            native=native.use_native(config.snn_kernel),
+            threads=config.snn_kernel_threads,
         )
 
 
@@ -340,11 +348,15 @@ def _evaluate_population(
 
 
 @functools.cache
-def _kernel(chunk: int, unroll: int | bool):
-    """`_evaluate_population` whose vmap over seeds folds the seed axis into the population:
-    S populations of C under the same constants are one population of S*C (each classifier with
-    its seed's input), one loop over blocks instead of a batched loop over S-fold blocks."""
-    plain = functools.partial(_evaluate_population, chunk=chunk, unroll=unroll)
+def _kernel(chunk: int, unroll: int | bool, use_native: bool = False):
+    """`_evaluate_population` (or, with `use_native`, `native.lif_population`) whose vmap over
+    seeds folds the seed axis into the population: S populations of C under the same constants
+    are one population of S*C (each classifier with its seed's input), one loop over blocks (or
+    one native call) instead of a batched loop over S-fold blocks."""
+    if use_native:
+        plain = native.lif_population
+    else:
+        plain = functools.partial(_evaluate_population, chunk=chunk, unroll=unroll)
 
     @jax.custom_batching.custom_vmap
     def kernel(net, x, state, params):
@@ -386,8 +398,9 @@ def evaluate(
     """One evaluation of every classifier of a population on the same input.
 
     net: Networks with leading axis C; x: [I] in [0, 1]; state: SNNState with leading axis C.
-    `chunk` (classifiers per block) and `unroll` (of the sub-step scan) are static tuning knobs.
+    `chunk` (classifiers per block) and `unroll` (of the sub-step scan) are static tuning knobs
+    of the XLA kernel; with `params.native` the native kernel runs instead (same results).
     Returns (high [C, O] bool, spike counts [C, O] int32, new state): the result of
     ``jax.vmap(rollout, (0, None, 0, None))``. Add a vmap for a leading seed axis.
     """
-    return _kernel(chunk, unroll)(net, x, state, params)
+    return _kernel(chunk, unroll, params.native)(net, x, state, params)

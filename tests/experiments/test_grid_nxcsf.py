@@ -73,6 +73,22 @@ def test_finished_result_for_other_settings_is_rerun_not_reused(tmp_path, capsys
     assert json.loads((out / "summary.json").read_text())["configs"]["mlp"]["config"]["N"] == 70
 
 
+def test_the_lif_kernel_choice_is_not_a_setting(tmp_path, capsys):
+    # snn_kernel and its threads change how the rollout is computed, not its results: a result
+    # and a checkpoint are reused across them, while a real setting still counts.
+    out = tmp_path / "res"
+    config = grid_nxcsf.make_config("snn", 60, 4)
+
+    def run(cfg, n_trials=2):
+        spec = driver.Spec("snn", grid_nxcsf.ENV, cfg, None)
+        driver.run_specs("t", "tiny", [spec], out, n_seeds=1, n_trials=n_trials, progress=False)
+        return capsys.readouterr().out
+
+    run(config.replace(snn_kernel="xla"))
+    assert "skipping" in run(config.replace(snn_kernel="auto", snn_kernel_threads=1))
+    assert "for other settings; rerunning" in run(config.replace(snn_kernel="xla", N=61))
+
+
 def test_finished_result_for_other_env_params_is_rerun_not_reused(tmp_path, capsys):
     """Env params are part of the settings: a result for another trial cap is not reused, and a
     result from before env params were recorded is reused only where the spec asks for defaults."""

@@ -57,6 +57,8 @@ def test_defaults_are_the_papers():
         ("tcs_membranes", "forget"),
         ("tcs_reselection", "majority"),
         ("snn_input", "spikes"),
+        ("snn_kernel", "cuda"),
+        ("snn_kernel_threads", -1),
         ("eps0", float("nan")),
     ],
 )

@@ -17,7 +17,8 @@ from tests.jaxlcs import reference
 N_IN = 2
 H = 6  # padded hidden layer of the parity tests (the kernels are shape-generic)
 C = 40  # classifiers per drawn population
-CONFIG = XCSFConfig(net="snn", max_hidden=H)
+# The XLA kernel against the reference (tests/jaxlcs/test_native.py: the native one equals it).
+CONFIG = XCSFConfig(net="snn", max_hidden=H, snn_kernel="xla")
 PARAMS = snn.SNNParams.from_config(CONFIG)
 LIF = reference.LIF(CONFIG.snn_a, CONFIG.snn_b, CONFIG.snn_c, CONFIG.snn_mthresh)
 # A spike test this close to mthresh may go either way between float32 and float64; such
