@@ -60,7 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.common import format_table, machine_info, write_json
-from jaxlcs import networks
+from jaxlcs import native, networks
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import random_networks
 from jaxlcs.runner import Run
@@ -815,6 +815,8 @@ def bench(profile: dict, command: str, with_xcsf: bool = True) -> dict:
         "load_average_before": load_before,
         "load_average_per_round": loads,
         "profile": profile,
+        # The SNN cases' LIF kernel: engine_config's default snn_kernel ("auto") resolved.
+        "snn_kernel": "native" if native.use_native(engine_config("snn", 2).snn_kernel) else "xla",
         "steady_state": (
             "populations prefilled with N random covering-style networks (num 1, ts = -theta_GA);"
             " engine warm-up: first step, then until every seed had a GA event and at least"
