@@ -37,6 +37,10 @@ Two implementations of the same dynamics:
   `vmap` over seeds (same constants) the seed axis is folded into the population, so S seeds of
   C classifiers run as one population of S*C. `experiments/bench_kernels.py` measures the
   alternatives against the previous kernel (classifier-last blocks of 32).
+
+`evaluate` with `SNNParams.native` (XCSFConfig.snn_kernel, "auto" by default) runs the same
+population kernel in C++ through the XLA FFI instead (`jaxlcs.native`): the same float32
+operations in the same order, so the same results bit for bit, in 0.3-0.55x the time on CPU.
 """
 
 from __future__ import annotations

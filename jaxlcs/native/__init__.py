@@ -12,7 +12,9 @@ version and the CPU, and later processes load it from there.
 `XCSFConfig.snn_kernel` picks the kernel: "auto" (the default) uses this one where it builds and
 the backend is the CPU, else the XLA kernel (with one warning saying why); "native" requires it
 and raises if it cannot be had; "xla" never uses it. Since the results are the same, the choice
-changes speed only.
+changes speed only. The equality is a property of this source and of the XLA CPU code it
+mirrors (which operations XLA fuses into one rounding, measured on jaxlib 0.10): on another jaxlib,
+`tests/jaxlcs/test_native.py` is what says whether it still holds.
 """
 
 from __future__ import annotations
@@ -70,6 +72,8 @@ def library_path(compiler: str) -> Path:
 def build() -> Path:
     """Compile `lif.cc` into the cache (once; concurrent builders each write a temporary file
     and rename it into place) and return the library's path. Raises NativeUnavailable."""
+    if not hasattr(jax, "ffi"):
+        raise NativeUnavailable(f"jax {jax.__version__} has no jax.ffi (jax >= 0.4.31 has)")
     compiler = os.environ.get("CXX", "c++")
     if shutil.which(compiler) is None:
         raise NativeUnavailable(f"no C++ compiler {compiler!r} on PATH (set $CXX)")
