@@ -242,25 +242,35 @@ def _build(
         def cond(c):
             return (c[0] < max_steps) & ~c[1]
 
+        # The GA parents are picked once, after the loop, from the last step's draws (the
+        # step where a GA fires is always the last): the same parents as `k.step`'s, without
+        # two roulettes over the population at every step.
         def body(c):
-            i, _, s, counts, _ = c
-            s, out = jax.vmap(k.step)(s)
+            i, _, s, counts, _, _ = c
+            s, out, draws = jax.vmap(k.step_deferred)(s)
             stop = jnp.any(active & (out.done | jnp.any(out.ga, axis=-1)))
             if n_devices > 1:
                 stop = jax.lax.psum(stop.astype(jnp.int32), "seed") > 0
             counts = counts + _step_counts(out, active, config)
-            return i + 1, stop, s, counts, jax.vmap(layout.pack)(out)
+            return i + 1, stop, s, counts, out, draws
 
         n_local = active.shape[0]
+        _, out0, draws0 = jax.eval_shape(jax.vmap(k.step_deferred), state)
+
+        def zeros(tree):
+            return jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), tree)
+
         init = (
             jnp.asarray(0, jnp.int32),
             jnp.asarray(False),
             state,
             jnp.zeros((n_local, n_counts), jnp.int32),
-            jnp.zeros((n_local, layout.size), jnp.int32),
+            zeros(out0),
+            zeros(draws0),
         )
-        steps, _, state, counts, packed = jax.lax.while_loop(cond, body, init)
-        return state, packed, counts, steps
+        steps, _, state, counts, out, draws = jax.lax.while_loop(cond, body, init)
+        out = out.replace(parents=jax.vmap(k.parents_of)(draws))
+        return state, jax.vmap(layout.pack)(out), counts, steps
 
     jit = _per_seed(n_devices)
     return _Compiled(

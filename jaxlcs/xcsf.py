@@ -201,6 +201,11 @@ def ga_due(pop: Population, in_set: jax.Array, t: jax.Array, theta_ga: float) ->
     return (total > 0) & (t - mean_ts > theta_ga)
 
 
+def _stack_draws(*draws):
+    """(key, fitness, set) draws -> one tuple of stacked arrays (keys [n, ...], ...)."""
+    return tuple(jnp.stack(parts) for parts in zip(*draws, strict=True))
+
+
 def select_parents(key: jax.Array, fitness: jax.Array, in_set: jax.Array) -> jax.Array:
     """Two independent fitness-roulette picks from the set (SPEC 1.13): indices [2]."""
     w = jnp.where(in_set, fitness, 0.0)
@@ -652,20 +657,35 @@ class Kernels:
         return jax.tree.map(lambda a, b: b if a is b else jnp.where(done, a, b), fresh, s)
 
     def _reinforce(self, pop, in_set, x, payoff, do, t, explore, key):
-        """Update a set if `do`, tick the GA clock, decide the GA (explore only, SPEC 1.12, 1.18)
-        and pick its parents. Returns (pop, t, ga, parents)."""
+        """Update a set if `do`, tick the GA clock and decide the GA (explore only, SPEC 1.12,
+        1.18). Returns (pop, t, ga, draw): draw = (key, fitness, in_set), what `parents_of` picks
+        the parents from."""
         cfg = self.config
         pop = update_set(pop, in_set & do, x, payoff, cfg)
         t = t + do.astype(t.dtype)
         ga = do & explore & ga_due(pop, in_set, t, cfg.theta_ga)
         pop = pop.replace(ts=jnp.where(in_set & ga, t, pop.ts))
-        return pop, t, ga, select_parents(key, pop.fitness, in_set)
+        return pop, t, ga, (key, pop.fitness, in_set)
+
+    @staticmethod
+    def parents_of(draws) -> jax.Array:
+        """The GA parents [2, 2] of a step's two sets from its `draws` (keys [2, ...], fitness
+        [2, C], sets [2, C]): `select_parents` of each, a fitness roulette over the population."""
+        keys, fitness, sets = draws
+        return jax.vmap(select_parents)(keys, fitness, sets)
 
     def step(self, s: SeedState) -> tuple[SeedState, StepOut]:
         """One environment step: the TCS loop if `config.tcs`, else the multistep XCS loop."""
+        new, out, draws = self.step_deferred(s)
+        return new, out.replace(parents=self.parents_of(draws))
+
+    def step_deferred(self, s: SeedState) -> tuple[SeedState, StepOut, tuple]:
+        """`step` without picking the GA parents: out.parents is zeros, and `parents_of(draws)`
+        gives `step`'s. The roulettes cost two passes over the population per step, and only
+        the last step of a device loop (where a GA fires) needs them (`Run.advance`)."""
         return self._step_tcs(s) if self.config.tcs else self._step_xcs(s)
 
-    def _step_xcs(self, s: SeedState) -> tuple[SeedState, StepOut]:
+    def _step_xcs(self, s: SeedState) -> tuple[SeedState, StepOut, tuple]:
         """One environment step of the multistep loop in [BW]'s order (SPEC 1.8).
 
         Form [M] (covering as needed), choose the action, form [A]; update [A]-1 with
@@ -691,13 +711,13 @@ class Kernels:
         # [A]-1 gets r-1 + gamma max PA (SPEC 1.8 step 2); probes never learn (SPEC 1.1).
         do_prev = s.has_prev & learn & jnp.any(prev_mask)
         payoff = s.prev_r + cfg.gamma * max_prediction(pa, present)
-        pop, t, ga_prev, parents_prev = self._reinforce(
+        pop, t, ga_prev, draw_prev = self._reinforce(
             pop, prev_mask, s.prev_x, payoff, do_prev, s.t, explore, k_p1
         )
 
         obs2, env_state2, reward, done, goal, _ = self._env_step(s, k_env, action)
         # At the goal [A] gets P = r (SPEC 1.8 step 3).
-        pop, t, ga_final, parents_final = self._reinforce(
+        pop, t, ga_final, draw_final = self._reinforce(
             pop, aset, x, reward, goal & learn, t, explore, k_p2
         )
 
@@ -722,13 +742,13 @@ class Kernels:
             steps=steps,
             opt=s.trial_opt,
             ga=jnp.stack([ga_prev, ga_final]),
-            parents=jnp.stack([parents_prev, parents_final]),
+            parents=jnp.zeros((2, 2), jnp.int32),  # `step` fills them in from the draws
             cover_failed=cover_failed,
             formations=steps,  # without TCS every step forms [M]
             reason=jnp.asarray(-1, jnp.int32),
             switched=jnp.asarray(False),
         )
-        return new, out
+        return new, out, _stack_draws(draw_prev, draw_final)
 
     def _evaluate_tcs(self, s: SeedState, aset: jax.Array, x: jax.Array, p: jax.Array, key):
         """The evaluation of a TCS step and the resolution of the set in control (SPEC 4.5-4.7).
@@ -764,7 +784,7 @@ class Kernels:
 
         return jnp.where(form, high_m, high_a), res, jax.tree.map(pick, mem_m, mem_a, s.mem)
 
-    def _step_tcs(self, s: SeedState) -> tuple[SeedState, StepOut]:
+    def _step_tcs(self, s: SeedState) -> tuple[SeedState, StepOut, tuple]:
         """One environment step of the TCS loop (SPEC §4).
 
         The new state is evaluated from `evaluation_mem` (the membranes carried since trial
@@ -813,7 +833,7 @@ class Kernels:
         # The dropped set: e^(-rho t_i) maxPA of the new [M], predictions at its s_A (SPEC 4.3, 4.9)
         do_drop = form & learn & jnp.any(dropped)
         payoff_d = tcs.drop_payoff(max_prediction(pa, present), s.t_i, cfg.rho)
-        pop, t, ga_drop, parents_drop = self._reinforce(
+        pop, t, ga_drop, draw_drop = self._reinforce(
             pop, dropped, s.set_x, payoff_d, do_drop, s.t, explore, k_p1
         )
 
@@ -824,7 +844,7 @@ class Kernels:
         t_t = formations if cfg.tcs_time_base == "formations" else steps
         # At the goal the set in control gets e^(-phi t_t) r at its s_A (SPEC 4.4).
         payoff_g = tcs.goal_payoff(reward, t_t, cfg.phi)
-        pop, t, ga_goal, parents_goal = self._reinforce(
+        pop, t, ga_goal, draw_goal = self._reinforce(
             pop, in_control, set_x, payoff_g, goal & learn, t, explore, k_p2
         )
 
@@ -848,7 +868,7 @@ class Kernels:
         new = self._end_trial(new, done, k_reset)
         out = StepOut(
             ga=jnp.stack([ga_drop, ga_goal]),
-            parents=jnp.stack([parents_drop, parents_goal]),
+            parents=jnp.zeros((2, 2), jnp.int32),  # `step` fills them in from the draws
             formations=formations,
             reason=jnp.where(s.chain, res.reason, -1),
             switched=s.chain & ~res.drop & (c_action != s.action),
@@ -859,7 +879,7 @@ class Kernels:
             opt=s.trial_opt,
             cover_failed=cover_failed,
         )
-        return new, out
+        return new, out, _stack_draws(draw_drop, draw_goal)
 
 
 def insert_offspring(

@@ -364,3 +364,34 @@ def test_tcs_learns_on_the_grid():
     formations = np.asarray(curves["exploit_formations"])
     assert np.all(formations >= 1) and np.all(formations <= curves["exploit_steps"])
     assert float(np.mean(formations[-20:])) < float(np.mean(formations[:10]))
+
+
+@pytest.mark.parametrize("tcs_on", [False, True])
+def test_parents_picked_after_the_device_loop_equal_the_steps(tcs_on):
+    # Run.advance picks the GA parents once, from the last step's draws; `k.step` picks them at
+    # every step. Stepped one call per step until GA events, both give the same parents.
+    cfg = _cfg("mlp", N=40, theta_ga=2.0, tcs=tcs_on)
+    run = _run(cfg, [0, 1], 20)
+    step_all = jax.jit(jax.vmap(run.kernels.step))
+    seen = []
+    run_ga = run._run_ga
+
+    def record(events, parents):
+        seen.append((events.copy(), parents.copy()))
+        run_ga(events, parents)
+
+    run._run_ga = record
+    checked = 0
+    for _ in range(400):
+        _, want = jax.device_get(step_all(jax.tree.map(lambda a: a.copy(), run.state)))
+        seen.clear()
+        run.advance(max_steps=1)
+        np.testing.assert_array_equal(bool(seen), want.ga.any())
+        if seen:
+            events, got = seen[0]
+            np.testing.assert_array_equal(events, want.ga)
+            np.testing.assert_array_equal(got[events], want.parents[events])
+            checked += int(events.sum())
+        if checked >= 6:
+            break
+    assert checked >= 6
