@@ -34,6 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxlcs.config import SNN_KERNELS
+
 SOURCE = Path(__file__).with_name("lif.cc")
 TARGET = "jaxlcs_lif"
 # -ffp-contract=off: no fused multiply-adds, so every operation rounds as XLA's does.
@@ -139,7 +141,7 @@ def use_native(choice: str) -> bool:
         return True
     if choice == "auto":
         return _auto()
-    raise ValueError(f"snn_kernel must be one of ('auto', 'native', 'xla'), got {choice!r}")
+    raise ValueError(f"snn_kernel must be one of {SNN_KERNELS}, got {choice!r}")
 
 
 def lif_population(net, x, state, params):

@@ -122,8 +122,8 @@ struct Vectors {
   __m256* ptr;
 };
 
-struct Shape {
-  int64_t n_i, n_h, n_o, n_t, n_k, n_n, window;
+struct Shape {  // inputs, hidden, outputs (the rest follows from them), sub-steps
+  int64_t n_i, n_h, n_o, window;
   bool input_current, x_per_classifier;
 };
 
@@ -263,16 +263,13 @@ ffi::Error LifImpl(ffi::Buffer<ffi::F32> weights, ffi::Buffer<ffi::PRED> enabled
   auto wd = weights.dimensions();
   if (wd.size() != 3) return ffi::Error::InvalidArgument("weights must be [C, T, K]");
   Shape s{};
-  const int64_t n_cl = wd[0];
-  s.n_t = wd[1];
-  s.n_k = wd[2];
+  const int64_t n_cl = wd[0], n_t = wd[1], n_k = wd[2];
   auto ad = node_alive.dimensions();
   if (ad.size() != 2 || ad[0] != n_cl) return ffi::Error::InvalidArgument("node_alive: [C, H]");
   s.n_h = ad[1];
-  s.n_o = s.n_t - s.n_h;
-  s.n_i = s.n_k - s.n_h;
+  s.n_o = n_t - s.n_h;
+  s.n_i = n_k - s.n_h;
   const int64_t n_n = s.n_i + s.n_h + s.n_o;
-  s.n_n = n_n;
   s.window = window;
   s.input_current = input_current != 0;
   if (s.n_o < 1 || s.n_o > 8 || s.n_i < 0 || s.n_i > 64 || s.n_h < 1 || s.n_h > 256)
@@ -290,7 +287,7 @@ ffi::Error LifImpl(ffi::Buffer<ffi::F32> weights, ffi::Buffer<ffi::PRED> enabled
                  _mm256_set1_ps(cv[3]), _mm256_setzero_ps(),  _mm256_set1_ps(1.0f),
                  _mm256_set1_ps(kSpiked)};
 
-  const int64_t n_tk = s.n_t * s.n_k;
+  const int64_t n_tk = n_t * n_k;
   auto zeros_f = std::make_shared<std::vector<float>>(std::max<int64_t>(n_tk, n_n) + 8, 0.0f);
   auto zeros_b = std::make_shared<std::vector<char>>(n_tk + 8, 0);
   // The shapes of the paper's experiments (2 inputs: grid, mountain car; 6: Khepera) at the
