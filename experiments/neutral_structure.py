@@ -38,7 +38,7 @@ import envs
 from experiments.common import format_table, require_at_least, write_json
 from jaxlcs import ga
 from jaxlcs.config import XCSFConfig
-from jaxlcs.population import Population, population_stats, random_networks
+from jaxlcs.population import Population, population_stats, random_networks, weights_hash
 
 # summary.json metric -> population_stats key
 COMPARED = {"neurons": "connected", "connectivity": "connectivity", "mutation": "mu"}
@@ -53,8 +53,9 @@ def _as_population(genomes: Sequence[ga.Genome], n_inputs: int) -> Population:
     net, rates = ga.stack_genomes(genomes)
     n = len(genomes)
     zeros = jnp.zeros((n,), jnp.float32)
+    net = jax.tree.map(jnp.asarray, net)
     return Population(
-        net=jax.tree.map(jnp.asarray, net),
+        net=net,
         rates=jnp.asarray(rates),
         pred_w=jnp.zeros((n, n_inputs + 1), jnp.float32),
         error=zeros,
@@ -64,6 +65,7 @@ def _as_population(genomes: Sequence[ga.Genome], n_inputs: int) -> Population:
         as_size=zeros,
         num=jnp.ones((n,), jnp.int32),
         alive=jnp.ones((n,), bool),
+        whash=weights_hash(net.weights),
     )
 
 

@@ -19,6 +19,8 @@ A population of capacity C (N plus room for what covering and the GA insert befo
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -61,6 +63,10 @@ class Population:
     error, fitness, exp, ts, as_size: [C] float32
     num:      [C] int32 numerosity (0 for empty slots)
     alive:    [C] bool
+    whash:    [C] uint32 `weights_hash(net.weights)`, kept with the networks: `replace(net=...)`
+              recomputes it unless given `whash` too; the kernels that write a few networks
+              update it for those (`xcsf.write_row`). `xcsf.identical` reads it to find an
+              offspring's possible twins without reading every weight (SPEC 1.15).
     """
 
     net: Networks
@@ -73,10 +79,38 @@ class Population:
     as_size: jax.Array
     num: jax.Array
     alive: jax.Array
+    whash: jax.Array
 
     @property
     def capacity(self) -> int:
         return self.alive.shape[-1]
+
+
+def _replace_keeping_hash(self: Population, **updates) -> Population:
+    """`Population.replace`: new networks without `whash` get their hashes recomputed, so
+    that no caller can leave them stale (a stale hash would hide a twin: SPEC 1.15)."""
+    if isinstance(updates.get("net"), Networks) and "whash" not in updates:
+        updates["whash"] = weights_hash(updates["net"].weights)
+    return dataclasses.replace(self, **updates)
+
+
+Population.replace = _replace_keeping_hash  # after struct.dataclass, which sets its own
+
+
+def weights_hash(weights: jax.Array) -> jax.Array:
+    """[..., H+O, I+H] float32 -> [...] uint32, equal for networks whose weights are equal under
+    ==: the bit patterns (with -0 and anything == 0 as +0) times per-position odd constants,
+    summed modulo 2^32. Integer sums are exact in any order, so equal weights hash alike however
+    XLA sums. jax in, jax out; numpy in, numpy out."""
+    xp = jnp if isinstance(weights, jax.Array) else np
+    w = xp.where(weights == 0.0, xp.float32(0.0), weights).astype(xp.float32)
+    w = w.reshape(w.shape[:-2] + (-1,))
+    if xp is jnp:
+        bits = jax.lax.bitcast_convert_type(w, jnp.uint32)
+    else:
+        bits = w.view(np.uint32)
+    mult = (2 * xp.arange(bits.shape[-1], dtype=xp.uint32) + 1) * xp.uint32(0x9E3779B1)
+    return xp.sum(bits * mult, axis=-1, dtype=xp.uint32)
 
 
 def capacity_for(config: XCSFConfig, n_actions: int) -> int:
@@ -137,6 +171,7 @@ def empty(config: XCSFConfig, n_inputs: int, n_actions: int) -> Population:
         as_size=jnp.zeros((c,), f32),
         num=jnp.zeros((c,), jnp.int32),
         alive=jnp.zeros((c,), bool),
+        whash=weights_hash(net.weights),
     )
 
 

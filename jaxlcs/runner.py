@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 import envs
 from jaxlcs import ga, metrics, tcs, xcsf
 from jaxlcs.config import XCSFConfig
-from jaxlcs.population import empty, population_stats
+from jaxlcs.population import empty, population_stats, weights_hash
 
 STAT_NAMES = (
     "macroclassifiers",
@@ -220,7 +220,8 @@ def _build(
         nets = state.pop.net
         rest = state.replace(pop=state.pop.replace(net=None))
         one = jax.tree.map(lambda a: a[i], rest)
-        one = one.replace(pop=one.pop.replace(net=jax.tree.map(lambda a: a[i], nets)))
+        one_net = jax.tree.map(lambda a: a[i], nets)
+        one = one.replace(pop=one.pop.replace(net=one_net, whash=one.pop.whash))
         key = jax.random.fold_in(one.key, _INSERT_KEY)
         pop, born, slots = xcsf.insert_offspring_rows(
             one.pop, key, net_rows, *rest_rows, config, merge_rates
@@ -229,7 +230,8 @@ def _build(
         new = new.replace(pop=new.pop.replace(net=None))
         rest = jax.tree.map(lambda a, b: a.at[i].set(b), rest, new)
         nets = xcsf.write_networks(nets, slots, net_rows, seed=i)
-        return rest.replace(pop=rest.pop.replace(net=nets))
+        # whash holds the offspring's hashes already (xcsf.insert_offspring_rows).
+        return rest.replace(pop=rest.pop.replace(net=nets, whash=rest.pop.whash))
 
     one_seed = jax.eval_shape(init_one, jax.random.PRNGKey(0))
     layout = _OutLayout.of(jax.eval_shape(k.step, one_seed)[1])
@@ -731,7 +733,10 @@ class Run:
             probes=blob["probes"],
             env_params=blob["env_params"],
         )
-        run.state = jax.tree.map(jnp.asarray, blob["state"])
+        state = blob["state"]
+        if "whash" not in vars(state.pop):  # saved before Population.whash existed
+            object.__setattr__(state.pop, "whash", weights_hash(np.asarray(state.pop.net.weights)))
+        run.state = jax.tree.map(jnp.asarray, state)
         for r, st in zip(run.rngs, blob["rngs"], strict=True):
             r.bit_generator.state = st
         run.trials_done = blob["trials_done"]

@@ -16,7 +16,7 @@ from flax import struct
 from jaxlcs import networks, tcs
 from jaxlcs.config import XCSFConfig
 from jaxlcs.numerics import tree_sum
-from jaxlcs.population import N_OUTPUTS, Networks, Population, random_networks
+from jaxlcs.population import N_OUTPUTS, Networks, Population, random_networks, weights_hash
 
 # SPEC 2.6: (out1, out2) codes (H,H)=0, (H,L)=1, (L,H)=2, (L,L)=3 -> environment action index.
 DECODE_TABLES: dict[str, tuple[int, ...]] = {
@@ -272,16 +272,23 @@ def write_row(
     fitness: jax.Array,
     as_size: jax.Array,
     ts: jax.Array,
+    row_hash: jax.Array | None = None,
 ) -> Population:
     """Place a new classifier (num 1, exp 0) in slot i. An index >= capacity writes nothing, so
     callers skip a write with `jnp.where(ok, slot, capacity)` instead of selecting whole arrays.
-    With `net_row` None the networks are left as they are (`insert_offspring_rows`)."""
+    With `net_row` None the networks are left as they are (`insert_offspring_rows`), and
+    `row_hash` (the weights_hash of the network the caller writes there) goes in `whash`."""
 
     def put(a, v):
         return a.at[i].set(v, mode="drop")
 
+    if net_row is not None:
+        row_hash = weights_hash(net_row.weights)
+    elif row_hash is None:
+        raise ValueError("write_row needs net_row or row_hash (the hash of what goes there)")
     return pop.replace(
         net=pop.net if net_row is None else jax.tree.map(put, pop.net, net_row),
+        whash=put(pop.whash, row_hash),
         rates=put(pop.rates, rates_row),
         pred_w=put(pop.pred_w, pred_w_row),
         error=put(pop.error, error),
@@ -300,22 +307,25 @@ def identical(
     net_rows: Networks,
     rates_rows: jax.Array | None,
     rows: jax.Array | None = None,
+    hashes: jax.Array | None = None,
 ) -> jax.Array:
     """[C, Q]: whether network c (and its rates, if given) equals row q, element for element
     (SPEC 1.15; networks are kept canonical, so element-wise equality is network equality).
 
     With `rows` [C] (bool), only those classifiers are compared (the others are False), and
-    every classifier's weights are first hashed (`_weights_hash`, equal for equal weights):
-    only those whose hash equals an offspring's are compared in full, IDENTICAL_CANDIDATES per
-    offspring at a time, in as many rounds as the most crowded offspring needs (one, unless
-    hashes collide). Same result as comparing everyone, at a fraction of the reads: at
-    N = 20000 the full comparison was nearly all of a GA call's insertion (README, engine
-    benchmark)."""
+    their weights' hashes (`population.weights_hash`, equal for equal weights; `hashes` [C] if
+    the caller holds them, as `Population.whash`, else computed here) come first: only those
+    whose hash equals an offspring's are compared in full, IDENTICAL_CANDIDATES per offspring at
+    a time, in as many rounds as the most crowded offspring needs (one, unless hashes collide).
+    Same result as comparing everyone, at a fraction of the reads: at N = 20000 the full
+    comparison was nearly all of a GA call's insertion, and hashing every weight then 43% of
+    what remained (README, engine benchmark)."""
     if rows is None:
         return _identical_dense(net, rates, net_rows, rates_rows)
     n, q = rows.shape[0], net_rows.weights.shape[0]
     k = min(IDENTICAL_CANDIDATES, n)
-    hp, hq = _weights_hash(net.weights), _weights_hash(net_rows.weights)
+    hp = weights_hash(net.weights) if hashes is None else hashes
+    hq = weights_hash(net_rows.weights)
     candidate = rows[:, None] & (hp[:, None] == hq[None])
     count = jnp.max(jnp.sum(candidate, axis=0))
     # Candidate indices per offspring first, then n (out of range: clipped when gathered,
@@ -341,16 +351,6 @@ def identical(
 # Population rows per offspring that `identical` compares in full per round after hashing: an
 # offspring has at most one alive twin (twins merge), so more candidates mean hash collisions.
 IDENTICAL_CANDIDATES = 8
-
-
-def _weights_hash(w: jax.Array) -> jax.Array:
-    """[R, ...] float32 -> [R] uint32, equal for rows whose weights are equal under ==: the bit
-    patterns (with -0 and anything == 0 as +0) times per-position odd constants, summed modulo
-    2^32. Integer sums are exact in any order, so equal rows hash alike however XLA sums."""
-    w = jnp.where(w == 0.0, 0.0, w).reshape(w.shape[0], -1)
-    bits = jax.lax.bitcast_convert_type(w, jnp.uint32)
-    mult = (2 * jnp.arange(bits.shape[1], dtype=jnp.uint32) + 1) * jnp.uint32(0x9E3779B1)
-    return jnp.sum(bits * mult, axis=1, dtype=jnp.uint32)
 
 
 def _identical_pairs(net, rates, net_rows, rates_rows) -> jax.Array:
@@ -903,7 +903,8 @@ def insert_offspring(
     pop, born, slots = insert_offspring_rows(
         pop, key, net_rows, rates_rows, pred_w_rows, params, valid, config, merge_rates
     )
-    return pop.replace(net=write_networks(pop.net, slots, net_rows)), born
+    # insert_offspring_rows has written their hashes (whash) already.
+    return pop.replace(net=write_networks(pop.net, slots, net_rows), whash=pop.whash), born
 
 
 def write_networks(
@@ -942,8 +943,14 @@ def insert_offspring_rows(
     # Equality with the population as it was and among the offspring, computed once. A slot
     # written during this call holds offspring src[c], so its equality is that offspring's.
     eq_pop = identical(
-        pop.net, pop.rates if merge_rates else None, flat, flat_rates, rows=pop.alive
+        pop.net,
+        pop.rates if merge_rates else None,
+        flat,
+        flat_rates,
+        rows=pop.alive,
+        hashes=pop.whash,
     )
+    flat_hash = weights_hash(flat.weights)
     eq_off = identical(flat, flat_rates, flat, flat_rates)
     src = jnp.full(pop.alive.shape, -1, jnp.int32)
     born = jnp.zeros_like(pop.alive)
@@ -962,7 +969,9 @@ def insert_offspring_rows(
             slot = jnp.where(ok & (same < 0), first_free(pop.alive), cap)
             err, fit, as_size, ts = (params[e, j, k] for k in range(4))
             # The network is written by the caller (`write_networks`).
-            pop = write_row(pop, slot, None, rates, pred_w_rows[e, j], err, fit, as_size, ts)
+            pop = write_row(
+                pop, slot, None, rates, pred_w_rows[e, j], err, fit, as_size, ts, flat_hash[q]
+            )
             slots.append(slot)
             born = born.at[slot].set(True, mode="drop")
             src = src.at[slot].set(q, mode="drop")

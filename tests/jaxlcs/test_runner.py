@@ -1,6 +1,7 @@
 """The batched run: reproducibility, batching, checkpoints, compilation, invariants, learning."""
 
 import os
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +13,7 @@ import pytest
 from envs import GridParams
 from jaxlcs import tcs, xcsf
 from jaxlcs.config import XCSFConfig
-from jaxlcs.population import legal_links, live_links
+from jaxlcs.population import legal_links, live_links, weights_hash
 from jaxlcs.runner import Run, device_count
 from tests.jaxlcs.baselines_env import random_policy_steps
 
@@ -60,8 +61,18 @@ def test_seed_alone_equals_seed_in_batch_and_repeats(net, tcs):
     _assert_trees_equal(_seed_state(alone, 0), _seed_state(again, 0))
 
 
-@pytest.mark.parametrize("tcs", [False, True])
-def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs):
+def _strip_cached_hashes(path: Path) -> None:
+    """Rewrite a checkpoint as one saved before Population.whash existed."""
+    with open(path, "rb") as f:
+        blob = pickle.load(f)
+    object.__delattr__(blob["state"].pop, "whash")
+    with open(path, "wb") as f:
+        pickle.dump(blob, f)
+
+
+# The last case: a checkpoint saved before the cached hashes (Run.load computes them).
+@pytest.mark.parametrize("tcs, old_format", [(False, False), (True, False), (True, True)])
+def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs, old_format):
     cfg = _cfg("snn", tcs=tcs, theta_ga=5.0 if tcs else 50.0)
     full = _run(cfg, [1, 2], 8)
     full.run(progress=False)
@@ -71,8 +82,13 @@ def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs):
     path = tmp_path / "run.ckpt"
     part.save(path)
     del part
+    if old_format:
+        _strip_cached_hashes(path)
     resumed = Run.load(path)
+    pop = jax.device_get(resumed.state.pop)
+    np.testing.assert_array_equal(pop.whash, weights_hash(pop.net.weights))
     resumed.run(progress=False)
+    assert full.counters["ga_events"].min() > 0
     for i in range(2):
         assert _curves(resumed, i) == _curves(full, i)
     assert resumed.steps_taken == full.steps_taken
@@ -230,6 +246,8 @@ def test_offspring_inserted_seed_by_seed_equal_one_insertion_for_all():
     for i in range(4):
         assert _curves(by_seed, i) == _curves(together, i)
     _assert_trees_equal(by_seed.state, together.state)
+    pop = jax.device_get(by_seed.state.pop)
+    np.testing.assert_array_equal(pop.whash, weights_hash(pop.net.weights))
 
 
 @pytest.mark.parametrize("net", ["snn", "mlp"])
@@ -252,6 +270,8 @@ def test_population_invariants_hold_at_every_step(net):
         if net == "snn":
             assert np.all(pop.net.weights[alive] >= 0) and np.all(pop.net.weights[alive] <= 1)
         assert not np.any(run.state.prev_mask & ~run.state.pop.alive)
+        # Covering and the GA keep every slot's cached hash (xcsf.identical reads it).
+        np.testing.assert_array_equal(pop.whash, weights_hash(pop.net.weights))
     assert run.counters["ga_events"].sum() > 0
     # Probes start from (0.25, 0.25) jittered by up to 5%: n* is 28 or 29 (SPEC 5.2).
     opts = [o for c in run.curves for o in c["probe_opt"]]

@@ -7,7 +7,7 @@ import pytest
 
 from jaxlcs import ga, networks, xcsf
 from jaxlcs.config import XCSFConfig
-from jaxlcs.population import empty, legal_links, live_links, random_networks
+from jaxlcs.population import empty, legal_links, live_links, random_networks, weights_hash
 
 
 def _pop_with(n: int, config: XCSFConfig, n_inputs: int = 2, n_actions: int = 4, seed: int = 0):
@@ -227,6 +227,33 @@ def test_identical_by_hash_equals_comparing_everyone(net_kind):
     got = jax.vmap(lambda a: xcsf.identical(net, None, rows, None, rows=a))(alive2)
     want = alive2[:, :, None] & xcsf.identical(net, None, rows, None)[None]
     np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+
+
+def test_weights_hash_is_kept_with_the_networks():
+    """Population.whash is weights_hash(net.weights): jax and numpy agree, -0.0 hashes as 0.0,
+    `replace(net=...)` recomputes it unless given, and `identical` with the held hashes equals
+    hashing afresh. A stale hash would hide a twin (SPEC 1.15), so the writes keep it."""
+    cfg = XCSFConfig(net="mlp", N=20, max_hidden=4)
+    pop = _pop_with(12, cfg)
+    w = np.asarray(pop.net.weights)
+    np.testing.assert_array_equal(np.asarray(pop.whash), weights_hash(w))
+    np.testing.assert_array_equal(np.asarray(weights_hash(pop.net.weights)), weights_hash(w))
+    assert int(pop.whash[15]) == 0  # an empty slot's zero weights
+    signed = np.where(w == 0.0, -0.0, w)
+    np.testing.assert_array_equal(weights_hash(signed), weights_hash(w))
+    changed = pop.net.replace(weights=pop.net.weights.at[3, 0, 0].add(0.5))
+    moved = pop.replace(net=changed)
+    assert int(moved.whash[3]) != int(pop.whash[3])
+    np.testing.assert_array_equal(np.asarray(moved.whash)[4:], np.asarray(pop.whash)[4:])
+    kept = pop.replace(net=changed, whash=pop.whash)  # an explicit whash is taken as given
+    assert int(kept.whash[3]) == int(pop.whash[3])
+    rows = jax.tree.map(lambda a: a[jnp.array([3, 5])], pop.net)
+    got = xcsf.identical(pop.net, None, rows, None, rows=pop.alive, hashes=pop.whash)
+    want = xcsf.identical(pop.net, None, rows, None, rows=pop.alive)
+    np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    assert bool(got[3, 0]) and bool(got[5, 1])
+    with pytest.raises(ValueError, match="row_hash"):
+        xcsf.write_row(pop, 0, None, pop.rates[0], pop.pred_w[0], 0.0, 0.0, 1.0, 0.0)
 
 
 def _insert_one_by_one(pop, key, net_rows, rates_rows, pred_w_rows, params, valid, cfg, merge):
