@@ -383,7 +383,7 @@ class Run:
         self._plays = fns.plays
         self._out_layout = fns.out_layout
         self._insert_at = fns.insert_at
-        # GA insertion: None picks per call (seed by seed when fewer than half of a device's
+        # GA insertion: None picks per call (seed by seed when fewer than a sixth of a device's
         # seeds have events); True / False force one way. The results are the same.
         self.insert_seed_by_seed: bool | None = None
         # Most steps `run` makes in one device call (`advance`); results do not depend on it.
@@ -464,8 +464,9 @@ class Run:
 
     def _run_ga(self, events: np.ndarray, parents: np.ndarray) -> None:
         """Host GA (SPEC 3.1-3.5 via `jaxlcs.ga.mutate`), then the device insertion: one call
-        for every seed, or, when few seeds have events, one call per seed with events (with
-        several devices, one such seed per device per call; `insert_seed_by_seed`)."""
+        for every seed, or, when fewer than a sixth of the seeds have events, one call per seed
+        with events (with several devices, one such seed per device per call;
+        `insert_seed_by_seed`)."""
         cfg = self.config
         rows = jax.device_get(self._gather(self.state.pop, jnp.asarray(parents)))
         t = np.asarray(jax.device_get(self.state.t))
@@ -505,11 +506,11 @@ class Run:
         rounds = max(len(q) for q in queues)
         by_seed = self.insert_seed_by_seed
         if by_seed is None:
-            # A call for one seed cost about two seeds' insertion when its whole slice went in
-            # and out (measured at N = 2000 and 20000), a call for all costs one per seed. Since
-            # `insert_at` writes the networks in place, seed by seed was also faster with most
-            # seeds inserting (docs: README, engine benchmark); the threshold is kept as it was.
-            by_seed = 2 * rounds < share
+            # Since the weights' hashes are cached (Population.whash), one call for all seeds
+            # costs about what 2-3 seed-by-seed calls do at N = 20000 and S = 16, and less than
+            # one at S = 2 or 4 (each GA call timed both ways from the same state; README,
+            # engine benchmark): seed by seed only while fewer than a sixth of the seeds insert.
+            by_seed = 6 * rounds < share
         if not by_seed:
             self.state = self._insert(self.state, *rows)
             return
