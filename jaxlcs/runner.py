@@ -213,21 +213,19 @@ def _build(
     def insert_at(state, seed, *rows):
         # One seed's insertion on the (device's share of the) batched state: seed [1] its index
         # there, rows [1, ...] its offspring. Its slice goes in and the result is written back
-        # (the state is donated), except for the networks, the bulk of it: they are only read
-        # (`xcsf.identical`), and the offspring's are written into the batched arrays.
+        # (the state is donated), except for the networks, the bulk of it: they are only read,
+        # in the batched arrays (`xcsf.identical` with a seed), and the offspring's are written
+        # there.
         i = seed[0]
         net_rows, *rest_rows = jax.tree.map(lambda a: a[0], rows)
         nets = state.pop.net
         rest = state.replace(pop=state.pop.replace(net=None))
         one = jax.tree.map(lambda a: a[i], rest)
-        one_net = jax.tree.map(lambda a: a[i], nets)
-        one = one.replace(pop=one.pop.replace(net=one_net, whash=one.pop.whash))
         key = jax.random.fold_in(one.key, _INSERT_KEY)
         pop, born, slots = xcsf.insert_offspring_rows(
-            one.pop, key, net_rows, *rest_rows, config, merge_rates
+            one.pop, key, net_rows, *rest_rows, config, merge_rates, nets_at=(nets, i)
         )
         new = k.forget_born(one.replace(pop=pop), born)
-        new = new.replace(pop=new.pop.replace(net=None))
         rest = jax.tree.map(lambda a, b: a.at[i].set(b), rest, new)
         nets = xcsf.write_networks(nets, slots, net_rows, seed=i)
         # whash holds the offspring's hashes already (xcsf.insert_offspring_rows).
@@ -383,8 +381,8 @@ class Run:
         self._plays = fns.plays
         self._out_layout = fns.out_layout
         self._insert_at = fns.insert_at
-        # GA insertion: None picks per call (seed by seed when fewer than a sixth of a device's
-        # seeds have events); True / False force one way. The results are the same.
+        # GA insertion: None picks per call (seed by seed when at most half of a device's seeds
+        # have events); True / False force one way. The results are the same.
         self.insert_seed_by_seed: bool | None = None
         # Most steps `run` makes in one device call (`advance`); results do not depend on it.
         self.steps_per_call = 100
@@ -464,8 +462,8 @@ class Run:
 
     def _run_ga(self, events: np.ndarray, parents: np.ndarray) -> None:
         """Host GA (SPEC 3.1-3.5 via `jaxlcs.ga.mutate`), then the device insertion: one call
-        for every seed, or, when fewer than a sixth of the seeds have events, one call per seed
-        with events (with several devices, one such seed per device per call;
+        for every seed, or, when at most half of the seeds have events, one call per seed with
+        events (with several devices, one such seed per device per call;
         `insert_seed_by_seed`)."""
         cfg = self.config
         rows = jax.device_get(self._gather(self.state.pop, jnp.asarray(parents)))
@@ -506,11 +504,11 @@ class Run:
         rounds = max(len(q) for q in queues)
         by_seed = self.insert_seed_by_seed
         if by_seed is None:
-            # Since the weights' hashes are cached (Population.whash), one call for all seeds
-            # costs about what 2-3 seed-by-seed calls do at N = 20000 and S = 16, and less than
-            # one at S = 2 or 4 (each GA call timed both ways from the same state; README,
-            # engine benchmark): seed by seed only while fewer than a sixth of the seeds insert.
-            by_seed = 6 * rounds < share
+            # A seed's call costs about the same whatever S is (5 ms at N = 20000, 1.3-2.6 ms
+            # at N = 2000), one call for all about S/2 of them at N = 20000 (each GA call timed
+            # both ways from the same state; README, engine benchmark): seed by seed while at
+            # most half of the seeds insert.
+            by_seed = 2 * rounds <= share
         if not by_seed:
             self.state = self._insert(self.state, *rows)
             return

@@ -308,6 +308,7 @@ def identical(
     rates_rows: jax.Array | None,
     rows: jax.Array | None = None,
     hashes: jax.Array | None = None,
+    seed: jax.Array | None = None,
 ) -> jax.Array:
     """[C, Q]: whether network c (and its rates, if given) equals row q, element for element
     (SPEC 1.15; networks are kept canonical, so element-wise equality is network equality).
@@ -319,17 +320,31 @@ def identical(
     a time, in as many rounds as the most crowded offspring needs (one, unless hashes collide).
     Same result as comparing everyone, at a fraction of the reads: at N = 20000 the full
     comparison was nearly all of a GA call's insertion, and hashing every weight then 43% of
-    what remained (README, engine benchmark)."""
+    what remained (README, engine benchmark).
+
+    With `seed` (and `rows`), `net` has a leading seed axis and seed `seed`'s classifiers are
+    compared (`rates`, `rows` and `hashes` are that seed's): the candidates are gathered from
+    the batched arrays. Slicing the seed's networks out first made the check ~10x slower at
+    N = 20000 (`Run._insert_at`; README, engine benchmark)."""
     if rows is None:
+        if seed is not None:
+            raise ValueError("identical: seed needs rows (the hashed comparison)")
         return _identical_dense(net, rates, net_rows, rates_rows)
     n, q = rows.shape[0], net_rows.weights.shape[0]
     k = min(IDENTICAL_CANDIDATES, n)
+    if seed is None:
+        offset, pool = 0, net
+    else:  # one flat [S * C, ...] pool (a bitcast); seed s's classifier c at s * C + c
+        offset = seed * n
+        pool = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net)
+        if hashes is None:
+            hashes = weights_hash(net.weights[seed])
     hp = weights_hash(net.weights) if hashes is None else hashes
     hq = weights_hash(net_rows.weights)
     candidate = rows[:, None] & (hp[:, None] == hq[None])
     count = jnp.max(jnp.sum(candidate, axis=0))
     # Candidate indices per offspring first, then n (out of range: clipped when gathered,
-    # dropped when written).
+    # masked after comparing, dropped when written).
     order = jax.vmap(lambda c: jnp.nonzero(c, size=n + k, fill_value=n)[0], in_axes=1)(candidate)
     rows_q = jax.tree.map(lambda a: jnp.repeat(a, k, axis=0), net_rows)
     rates_q = None if rates is None else jnp.repeat(rates_rows, k, axis=0)
@@ -337,8 +352,9 @@ def identical(
     def body(carry):
         i, out = carry
         idx = jax.lax.dynamic_slice_in_dim(order, i * k, k, axis=1)  # [Q, K]
-        take = lambda a: jnp.take(a, idx.reshape(-1), axis=0, mode="clip")  # noqa: E731
-        net_c = jax.tree.map(take, net)
+        flat_idx = jnp.minimum(idx, n - 1).reshape(-1)
+        take = lambda a, at=0: jnp.take(a, flat_idx + at, axis=0)  # noqa: E731
+        net_c = jax.tree.map(lambda a: take(a, offset), pool)
         same = _identical_pairs(net_c, None if rates is None else take(rates), rows_q, rates_q)
         same = same.reshape(q, k) & (idx < n)
         return i + 1, out.at[idx, jnp.arange(q)[:, None]].set(same, mode="drop")
@@ -931,24 +947,30 @@ def insert_offspring_rows(
     valid: jax.Array,
     config: XCSFConfig,
     merge_rates: bool,
+    nets_at: tuple[Networks, jax.Array] | None = None,
 ) -> tuple[Population, jax.Array, jax.Array]:
     """`insert_offspring` except that the networks are not written: returns (pop with its old
     `net`, born, slots [2E]: where each offspring's network goes, in order, capacity for none),
     for `write_networks`. Nothing here reads a network written during the call, so writing them
     afterwards gives `insert_offspring`'s result; a caller holding the networks elsewhere (one
-    seed's rows of a batched population) writes them there without copying them."""
+    seed's rows of a batched population) writes them there without copying them.
+
+    nets_at: (seed-batched Networks, seed index) where `pop` is that seed's slice without its
+    networks (`pop.net` None, `Run._insert_at`): they are read there, not sliced out."""
     n_events = valid.shape[0]
     flat = jax.tree.map(lambda a: a.reshape((2 * n_events,) + a.shape[2:]), net_rows)
     flat_rates = rates_rows.reshape(2 * n_events, -1) if merge_rates else None
     # Equality with the population as it was and among the offspring, computed once. A slot
     # written during this call holds offspring src[c], so its equality is that offspring's.
+    nets, seed = (pop.net, None) if nets_at is None else nets_at
     eq_pop = identical(
-        pop.net,
+        nets,
         pop.rates if merge_rates else None,
         flat,
         flat_rates,
         rows=pop.alive,
         hashes=pop.whash,
+        seed=seed,
     )
     flat_hash = weights_hash(flat.weights)
     eq_off = identical(flat, flat_rates, flat, flat_rates)

@@ -227,6 +227,19 @@ def test_identical_by_hash_equals_comparing_everyone(net_kind):
     got = jax.vmap(lambda a: xcsf.identical(net, None, rows, None, rows=a))(alive2)
     want = alive2[:, :, None] & xcsf.identical(net, None, rows, None)[None]
     np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    # With a seed, one seed of a seed-batched population (Run._insert_at), its hashes given or not.
+    other = jax.tree.map(lambda a: a[::-1], net)
+    batched = jax.tree.map(lambda a, b: jnp.stack([a, b]), other, net)
+    for s, pop_net, r in ((0, other, rates[::-1]), (1, net, rates)):
+        for hashes in (None, weights_hash(pop_net.weights)):
+            got = jax.jit(
+                lambda a, s, r=r, h=hashes: xcsf.identical(
+                    batched, r, rows, rates_rows, rows=a, hashes=h, seed=s
+                )
+            )(alive, jnp.int32(s))
+            want = alive[:, None] & xcsf.identical(pop_net, r, rows, rates_rows)
+            np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+    assert np.asarray(got).any()
 
 
 def test_weights_hash_is_kept_with_the_networks():
