@@ -219,17 +219,20 @@ def test_step_kernels_do_not_recompile_after_warmup():
     # A config of its own, so no other test's batch sizes share these compiled functions.
     cfg = _cfg("mlp", N=61)
     run = _run(cfg, [0, 1], 40)
-    while run.counters["ga_events"].sum() < 2:
-        run.step()
-    # Two seeds insert offspring in one call for both (`_insert`); the call per seed
-    # (`_insert_at`) only pays off from 3 seeds on.
+    # Warm up both insertion calls (one for all seeds, `_insert`; one per seed, `_insert_at`),
+    # then let the runner pick between them (with 2 seeds: per seed when one seed inserts).
+    for by_seed, events in ((False, 2), (True, 4)):
+        run.insert_seed_by_seed = by_seed
+        while run.counters["ga_events"].sum() < events:
+            run.step()
+    run.insert_seed_by_seed = None
     kernels = (run._advance, run._insert, run._gather, run._insert_at)
     sizes = tuple(k._cache_size() for k in kernels)
+    assert sizes == (1, 1, 1, 1)
     for _ in range(300):
         run.step()
-    assert run.counters["ga_events"].sum() > 4
+    assert run.counters["ga_events"].sum() > 8
     assert tuple(k._cache_size() for k in kernels) == sizes
-    assert sizes == (1, 1, 1, 0)
 
 
 def test_offspring_inserted_seed_by_seed_equal_one_insertion_for_all():
