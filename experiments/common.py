@@ -194,14 +194,22 @@ def reading_variants(args, net: str = "snn") -> list[tuple[str, dict]]:
 def experiment_parser(
     doc: str | None, quick_help: str, paper_help: str, population: bool = False
 ) -> argparse.ArgumentParser:
-    """The options every experiment script shares: --quick/--paper, --seeds, --trials, --out,
-    --force, --no-progress; with `population`, also --N and --max-hidden (the learner's population
-    size and hidden-neuron cap, overriding the profile's). Scripts add their own on top."""
+    """The options every experiment script shares: --quick/--paper, --seeds, --first-seed,
+    --trials, --out, --force, --no-progress; with `population`, also --N and --max-hidden (the
+    learner's population size and hidden-neuron cap, overriding the profile's). Scripts add their
+    own on top."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
     prof = ap.add_mutually_exclusive_group()
     prof.add_argument("--quick", action="store_true", help=f"{quick_help} (default)")
     prof.add_argument("--paper", action="store_true", help=paper_help)
-    ap.add_argument("--seeds", type=int, help="number of seeds (0..S-1)")
+    ap.add_argument("--seeds", type=int, help="number of seeds (F..F+S-1)")
+    ap.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        dest="first_seed",
+        help="first seed F (default 0): run seeds one machine at a time, into separate folders",
+    )
     ap.add_argument("--trials", type=int, help="explore + exploit trials per seed")
     ap.add_argument("--out", type=Path, help="results folder")
     ap.add_argument("--force", action="store_true", help="rerun finished configurations")

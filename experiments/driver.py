@@ -155,13 +155,20 @@ def run_specs(
     force: bool = False,
     progress: bool = True,
     probes: bool = True,
+    first_seed: int = 0,
 ) -> dict:
     """Run every spec not finished earlier (resuming from its checkpoint), saving as it goes.
 
     A finished configuration is in `summary.json` and is skipped unless `force`; one finished with
     other settings (config, env and its params, trials, seeds) is rerun. A checkpoint for other
-    settings is set aside and the configuration starts afresh.
+    settings is set aside and the configuration starts afresh. The seeds are
+    `first_seed .. first_seed + n_seeds - 1`.
     """
+    if n_seeds < 1:
+        raise ValueError(f"n_seeds must be at least 1, got {n_seeds}")
+    if first_seed < 0:
+        raise ValueError(f"first_seed must be 0 or more, got {first_seed}")
+    seeds = list(range(first_seed, first_seed + n_seeds))
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "summary.json"
     summary = read_json(summary_path)
@@ -169,7 +176,7 @@ def run_specs(
     summary.update(experiment=experiment, profile=profile, machine=machine_info())
     for spec in specs:
         params = spec.env_params if spec.env_params is not None else envs.make(spec.env)[1]
-        want = _settings(spec.config, spec.env, params, n_trials, n_seeds)
+        want = _settings(spec.config, spec.env, params, n_trials, seeds)
         entry = summary["configs"].get(spec.name)
         if entry is not None and not force:
             # A result from before env params were recorded ran on the env's defaults: it is
@@ -183,7 +190,7 @@ def run_specs(
         run = None
         if ckpt.exists() and not force:
             run = Run.load(ckpt)
-            have = _settings(run.config, run.env_name, run.env_params, run.n_trials, len(run.seeds))
+            have = _settings(run.config, run.env_name, run.env_params, run.n_trials, run.seeds)
             if have != want:
                 print(f"{spec.name}: checkpoint {ckpt} is for other settings; starting afresh")
                 run = None
@@ -194,7 +201,7 @@ def run_specs(
             run = Run(
                 spec.env,
                 spec.config,
-                seeds=list(range(n_seeds)),
+                seeds=seeds,
                 n_trials=n_trials,
                 probes=probes,
                 env_params=spec.env_params,
@@ -221,9 +228,10 @@ def _config_settings(config: dict) -> dict:
     return {k: v for k, v in config.items() if k not in EXECUTION_FIELDS}
 
 
-def _settings(config: XCSFConfig, env: str, env_params, n_trials: int, n_seeds: int) -> tuple:
+def _settings(config: XCSFConfig, env: str, env_params, n_trials: int, seeds) -> tuple:
     """What a finished result or a checkpoint must share with a spec to be reused."""
-    return _config_settings(_json(config)), env, _json(env_params), n_trials, n_seeds
+    seeds = [int(s) for s in seeds]
+    return _config_settings(_json(config)), env, _json(env_params), n_trials, seeds
 
 
 def _entry_settings(entry: dict, legacy_params=None) -> tuple:
@@ -235,7 +243,8 @@ def _entry_settings(entry: dict, legacy_params=None) -> tuple:
         params = entry["env_params"]
     else:
         params = None if legacy_params is None else _json(legacy_params)
-    return config, entry.get("env"), params, entry.get("n_trials"), len(entry.get("seeds", ()))
+    seeds = [int(s) for s in entry.get("seeds", ())]
+    return config, entry.get("env"), params, entry.get("n_trials"), seeds
 
 
 def profile_of(args, profiles: dict) -> tuple[str, dict]:
@@ -266,6 +275,7 @@ def run_profile(
         args.force,
         not args.no_progress,
         probes=profile.get("probes", True),
+        first_seed=args.first_seed,
     )
     return finish(summary, names, paper, out)
 

@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = ap.parse_args(argv)
     name = "paper" if args.paper else "quick"
     profile = PROFILES[name]
-    seeds = list(range(args.seeds or profile["seeds"]))
+    seeds = list(range(args.first_seed, args.first_seed + (args.seeds or profile["seeds"])))
     out = args.out or Path("results") / ("grid_qlearning" + ("" if args.paper else "-quick"))
     out.mkdir(parents=True, exist_ok=True)
     summary_path = out / "summary.json"

@@ -165,3 +165,26 @@ def test_spiking_input_ablation_applies_to_spiking_configurations_only():
     assert set(snn) == {"", "-inputcurrent", "-mu", "-mu-inputcurrent"}
     assert set(dict(grid_nxcsf.reading_variants(args, "mlp"))) == {"", "-mu"}
     assert grid_nxcsf.make_config("snn", 100, 4, **snn["-inputcurrent"]).snn_input == "current"
+
+
+def test_first_seed_runs_later_seeds_alone_and_counts_as_a_setting(tmp_path, capsys):
+    """--first-seed 1 --seeds 1 runs seed 1 only, with the curves seed 1 has in a 2-seed run
+    (seeds are independent of batching); a result for seed 1 is not reused for seed 0."""
+    both, alone = tmp_path / "both", tmp_path / "alone"
+    base = [*TINY, "--net", "mlp"]
+    grid_nxcsf.main([*base, "--out", str(both)])
+    one = [*base, "--seeds", "1", "--first-seed", "1", "--out", str(alone)]  # last --seeds wins
+    grid_nxcsf.main(one)
+    assert json.loads((alone / "summary.json").read_text())["configs"]["mlp"]["seeds"] == [1]
+    b, a = np.load(both / "mlp_curves.npz"), np.load(alone / "mlp_curves.npz")
+    assert list(a["seeds"]) == [1]
+    for k in b.files:
+        if k != "seeds":
+            np.testing.assert_array_equal(a[k][0], b[k][1], err_msg=k)
+    capsys.readouterr()
+    grid_nxcsf.main(one)
+    assert "skipping" in capsys.readouterr().out
+    grid_nxcsf.main([*base, "--seeds", "1", "--out", str(alone)])
+    assert "for other settings; rerunning" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="first_seed"):
+        grid_nxcsf.main([*base, "--first-seed", "-1", "--out", str(alone)])
