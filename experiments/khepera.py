@@ -102,6 +102,20 @@ def greedy_trajectory(run: Run, seed_index: int = 0, key: int = 0) -> np.ndarray
     return run.play(_position, seed_index, key)
 
 
+def report_extras(config_name: str, entry: dict) -> None:
+    """Print the share of action changes made by re-selection (the paper's 68%)."""
+    for prefix, trials in (("", "all trials"), ("exploit_", "exploit trials")):
+        shares = [
+            v
+            for v in entry.get("switches", {}).get(f"{prefix}recomputed_share", [])
+            if np.isfinite(v)
+        ]
+        print(
+            f"{config_name}: action changes by re-selection, {trials}: "
+            + (f"{np.mean(shares):.0%} of switches (paper: 68%)" if shares else "none recorded")
+        )
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = experiment_parser(__doc__, "the quick profile", "N=3000, 500 trials", population=True)
     ap.add_argument("--timeout", type=int, default=200, help="TCS timeout, control periods")
@@ -115,14 +129,7 @@ def main(argv: list[str] | None = None) -> dict:
     out = driver.results_folder("khepera", args, name)
     entry = summary["configs"]["snn"]
     entry["switches"] = switch_shares(entry["counters"])
-    for prefix, trials in (("", "all trials"), ("exploit_", "exploit trials")):
-        shares = [
-            v for v in entry["switches"].get(f"{prefix}recomputed_share", []) if np.isfinite(v)
-        ]
-        print(
-            f"action changes by re-selection, {trials}: "
-            + (f"{np.mean(shares):.0%} of switches (paper: 68%)" if shares else "none recorded")
-        )
+    report_extras("snn", entry)
     final_ckpt = out / "snn.final.ckpt"
     if final_ckpt.exists():
         run = Run.load(final_ckpt)

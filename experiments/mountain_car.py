@@ -168,16 +168,21 @@ def main(argv: list[str] | None = None) -> dict:
         run = Run.load(final_ckpt)
         reports = [policy_report(run, i, args.policy_starts) for i in range(len(run.seeds))]
         summary["configs"][config_name]["policy"] = reports
-        for seed, r in zip(run.seeds, reports, strict=True):
-            print(
-                f"{config_name} seed {seed}, greedy from {r['starts']} starts: "
-                f"{r['steps']:.1f} steps (push-with-velocity {r['reference_steps']:.1f}), "
-                f"{r['formations']:.2f} [M], "
-                f"{r['single_formation_share']:.0%} in one [M], {r['agreement']:.0%} of actions "
-                f"as the reference, {r['no_push_share']:.0%} no push"
-            )
+        report_extras(config_name, summary["configs"][config_name])
     write_json(out / "summary.json", summary)
     return summary
+
+
+def report_extras(config_name: str, entry: dict) -> None:
+    """Print the greedy-policy report of each seed, where the entry has one (`policy`)."""
+    for seed, r in zip(entry["seeds"], entry.get("policy", ()), strict=False):
+        print(
+            f"{config_name} seed {seed}, greedy from {r['starts']} starts: "
+            f"{r['steps']:.1f} steps (push-with-velocity {r['reference_steps']:.1f}), "
+            f"{r['formations']:.2f} [M], "
+            f"{r['single_formation_share']:.0%} in one [M], {r['agreement']:.0%} of actions "
+            f"as the reference, {r['no_push_share']:.0%} no push"
+        )
 
 
 if __name__ == "__main__":
