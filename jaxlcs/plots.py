@@ -480,12 +480,18 @@ def load_population(path: str | Path, seed_index: int = 0) -> Inspect:
 
 def find_population(exp: Experiment, config: str, checkpoint=None, seed_index: int = 0):
     """The population to look inside: `checkpoint` if given, else `<folder>/<config>.ckpt` (a run
-    still going or interrupted) or `<config>.final.ckpt`. Returns None, saying why, if none."""
-    candidates = (
-        [checkpoint]
-        if checkpoint
-        else [exp.folder / f"{config}.final.ckpt", exp.folder / f"{config}.ckpt"]
-    )
+    still going or interrupted) or `<config>.final.ckpt`, else (a folder `experiments.merge`
+    wrote) the final checkpoint of the first of its parts that has one; `seed_index` counts
+    within that checkpoint's seeds. Returns None, saying why, if none."""
+    if checkpoint:
+        candidates = [checkpoint]
+    else:
+        parts = exp.summary.get("configs", {}).get(config, {}).get("parts", [])
+        candidates = [
+            exp.folder / f"{config}.final.ckpt",
+            exp.folder / f"{config}.ckpt",
+            *(Path(p["folder"]) / f"{config}.final.ckpt" for p in parts),
+        ]
     for c in candidates:
         if resolve(c).exists():
             return load_population(c, seed_index)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from experiments import grid_nxcsf, merge
+from jaxlcs import plots
 
 TINY = ["--trials", "4", "--N", "60", "--max-hidden", "4", "--no-progress", "--net", "mlp"]
 
@@ -39,6 +40,9 @@ def test_merged_seeds_equal_one_batched_run(folders, capsys):
     assert set(b.files) == set(m.files)
     for k in b.files:
         np.testing.assert_array_equal(m[k], b[k], err_msg=k)
+    # The notebooks' population lookup finds the first part's final checkpoint.
+    insp = plots.find_population(plots.load_experiment(out), "mlp")
+    assert insp is not None and "s0/mlp.final.ckpt (seed 0)" in insp.source
 
 
 def test_merge_refuses_what_does_not_join(folders, tmp_path):
