@@ -29,6 +29,7 @@ from experiments.common import (
     machine_info,
     mean_std_text,
     read_json,
+    require_at_least,
     write_json,
 )
 from jaxlcs import metrics
@@ -118,6 +119,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--epsilon", type=float, default=qlearning.QLearningConfig.epsilon)
     ap.add_argument("--sweep-alpha", action="store_true", help=f"0.05 grid at alpha {SWEEP_ALPHAS}")
     args = ap.parse_args(argv)
+    require_at_least("--first-seed", args.first_seed, 0)
     name = "paper" if args.paper else "quick"
     profile = PROFILES[name]
     seeds = list(range(args.first_seed, args.first_seed + (args.seeds or profile["seeds"])))

@@ -89,7 +89,7 @@ def merge_entries(name: str, parts: Sequence[tuple[Path, dict, dict]]) -> dict:
                 raise ValueError(f"{name}: seed {s} is in both {seen[s]} and {folder}")
             seen[s] = folder
 
-    merged = {k: first[k] for k in ("env", "env_params", "config", "n_trials", "probes")}
+    merged = {k: first.get(k) for k in ("env", "env_params", "config", "n_trials", "probes")}
     for key in SUMMED:
         merged[key] = sum(entry.get(key, 0) for _, entry, _ in parts)
     merged["parts"] = [

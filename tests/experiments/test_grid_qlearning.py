@@ -4,6 +4,7 @@ import json
 import math
 
 import numpy as np
+import pytest
 
 from experiments.grid_qlearning import main
 
@@ -41,3 +42,8 @@ def test_tiny_run_writes_summary_and_skips_on_rerun(tmp_path, capsys):
     assert json.loads((tmp_path / "summary.json").read_text())["configs"].keys() == {
         "step0.05-alpha0.2-eps0.1"
     }
+
+
+def test_first_seed_must_not_be_negative(tmp_path):
+    with pytest.raises(ValueError, match="--first-seed"):
+        main(["--first-seed", "-1", "--out", str(tmp_path), "--no-progress"])
