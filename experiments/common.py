@@ -64,6 +64,14 @@ def write_json(path: str | os.PathLike, data) -> None:
     os.replace(tmp, path)
 
 
+def write_npz(path: str | os.PathLike, arrays: dict) -> None:
+    """Write arrays to a compressed .npz atomically (a killed run never leaves half a file)."""
+    path = Path(path)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
 def require_at_least(name: str, value: int, lo: int) -> None:
     """Raise ValueError naming `name` (a flag or argument) unless value >= lo."""
     if value < lo:

@@ -23,7 +23,14 @@ from pathlib import Path
 import numpy as np
 
 import envs
-from experiments.common import format_table, machine_info, mean_std_text, read_json, write_json
+from experiments.common import (
+    format_table,
+    machine_info,
+    mean_std_text,
+    read_json,
+    write_json,
+    write_npz,
+)
 from jaxlcs import metrics
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
@@ -84,9 +91,7 @@ def save_curves(path: Path, results: dict) -> None:
     keys = results["seeds"][0]["curves"].keys()
     arrays = {k: np.stack([s["curves"][k] for s in results["seeds"]]) for k in keys}
     arrays["seeds"] = np.array([s["seed"] for s in results["seeds"]])
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    write_npz(path, arrays)
 
 
 def summarise_config(results: dict) -> dict:

@@ -14,7 +14,6 @@ configurations already stored with the same settings (unless --force).
 from __future__ import annotations
 
 import dataclasses
-import os
 import sys
 import time
 from pathlib import Path
@@ -31,6 +30,7 @@ from experiments.common import (
     read_json,
     require_at_least,
     write_json,
+    write_npz,
 )
 from jaxlcs import metrics
 from jaxlcs.baselines import qlearning
@@ -74,9 +74,7 @@ def save_curves(path: Path, res: qlearning.QLearningResult) -> None:
     """Per-seed curves [S, P] (P = trial pairs), plus seeds, stability and stabilised [S]."""
     arrays = {f.name: getattr(res.curves, f.name) for f in dataclasses.fields(res.curves)}
     arrays.update(seeds=res.seeds, stability=res.stability, stabilised=res.stabilised)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    write_npz(path, arrays)
 
 
 def table(summary: dict) -> str:

@@ -33,12 +33,11 @@ from pathlib import Path
 import numpy as np
 
 from experiments import driver
-from experiments.common import read_json, write_json
+from experiments.common import read_json, write_json, write_npz
 from jaxlcs import metrics
 
-# Entry fields summed over the folders, and the ones every folder must share.
+# Entry fields summed over the folders.
 SUMMED = ("wall_time_s", "env_steps")
-SHARED = ("env", "env_params", "n_trials", "probes")
 # Experiments whose results folders `experiments.driver` writes (grid_qlearning has its own).
 EXPERIMENTS = ("grid_nxcsf", "grid_tcs", "grid_tcs_small_step", "mountain_car", "khepera")
 
@@ -57,8 +56,11 @@ def _load(folder: Path) -> dict:
 
 
 def _settings(entry: dict) -> dict:
-    config = driver._config_settings(entry["config"])
-    return {"config": config, **{k: entry.get(k) for k in SHARED}}
+    """What every folder's entry must share: `driver._entry_settings` less the seeds (a config
+    field an entry predates counts as its default), and whether it ran probes."""
+    config, env, env_params, n_trials, _ = driver._entry_settings(entry)
+    settings = {"config": config, "env": env, "env_params": env_params, "n_trials": n_trials}
+    return {**settings, "probes": entry.get("probes", True)}
 
 
 def _per_seed(value, n: int) -> bool:
@@ -135,9 +137,7 @@ def merge_curves(paths: Sequence[Path], out: Path) -> None:
         except ValueError as e:
             shapes = ", ".join(str(c[k].shape) for c in loaded)
             raise ValueError(f"curve {k!r} has shapes {shapes} in {paths}: {e}") from e
-    tmp = out.with_suffix(".tmp.npz")
-    np.savez_compressed(tmp, **arrays)
-    tmp.replace(out)
+    write_npz(out, arrays)
 
 
 def merge(folders: Sequence[Path], out: Path) -> dict:
