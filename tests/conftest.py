@@ -9,12 +9,22 @@ that fails (an entry another worker is still writing) falls back to compiling. I
 `.pytest_cache/jax` (ignored by git) and persists between local runs; CI starts from an empty one.
 Nothing evicts old entries (about 28 MB for one suite run), so delete the folder now and then.
 `JAXLCS_TEST_COMPILATION_CACHE=0` turns it off, and a `JAX_COMPILATION_CACHE_DIR` already set wins.
+
+Most of the suite's time is compilation, so the tests compile with most of XLA's optimisations off
+(`JAX_DISABLE_MOST_OPTIMIZATIONS=1`, inherited by the subprocesses): a fresh clone's suite took
+9 min 48 s against 14 min 33 s with them on (2-core AMD EPYC). What a program computes is the same
+up to float rounding, and the tests compare runs with runs, so they check the same things. The one
+exception is the native LIF kernel, which reproduces the optimised XLA kernel bit for bit (its
+fused multiply-adds): `tests/jaxlcs/test_native.py` turns the optimisations back on for its own
+tests. `JAX_DISABLE_MOST_OPTIMIZATIONS=0 python -m pytest` runs everything as users run it.
 """
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
+
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 if os.environ.get("JAXLCS_TEST_COMPILATION_CACHE", "1") != "0":
     _DIR = os.environ.setdefault(

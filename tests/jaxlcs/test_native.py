@@ -46,6 +46,18 @@ needs_native = pytest.mark.skipif(WHY_NOT is not None, reason=f"native kernel: {
 evaluate = jax.jit(snn.evaluate)
 
 
+@pytest.fixture(autouse=True)
+def _optimised_xla():
+    """The XLA side compiled as users run it: the native kernel reproduces the optimised kernel's
+    arithmetic, and the suite otherwise compiles with most optimisations off (tests/conftest.py).
+    The flag is read at compilation and is not part of a jitted function's cache key, so these
+    tests compile through their own `evaluate`, used nowhere else."""
+    before = jax.config._read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", False)
+    yield
+    jax.config.update("jax_disable_most_optimizations", before)
+
+
 def draw(seed: int, n: int, n_in: int, max_hidden: int, dirty: bool, mid_trial: bool):
     """A population of random SNNs (a random subset of hidden neurons alive, links enabled with
     p = 0.6, 30% inhibitory, weights scaled by 0.5-4) and a state: fresh, or mid-trial (random
