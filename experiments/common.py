@@ -225,4 +225,11 @@ def experiment_parser(
     if population:
         ap.add_argument("--N", type=int, help="population size")
         ap.add_argument("--max-hidden", type=int, dest="max_hidden", help="hidden-neuron cap")
+        ap.add_argument(
+            "--eps0-abs",
+            type=float,
+            dest="eps0_abs",
+            help="an ablation: the accuracy threshold eps0 in payoff units, for every "
+            "configuration (default: SPEC 8.1's 0.005 x 1000 = 5)",
+        )
     return ap

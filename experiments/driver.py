@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import sys
 from collections.abc import Sequence
@@ -269,6 +270,7 @@ def run_profile(
     """`run_specs` with the seeds, trials and folder of the command line's profile, then the
     table. Profiles map "quick"/"paper" to at least {"seeds", "trials"}."""
     name, profile = profile_of(args, profiles)
+    specs = with_eps0_abs(specs, args)
     out = results_folder(experiment, args, name)
     summary = run_specs(
         experiment,
@@ -283,6 +285,23 @@ def run_profile(
         first_seed=args.first_seed,
     )
     return finish(summary, names, paper, out)
+
+
+def with_eps0_abs(specs: Sequence[Spec], args) -> list[Spec]:
+    """The specs with `--eps0-abs X` applied (eps0 = X in payoff units, an ablation of SPEC 8.1),
+    or unchanged without it. The threshold is part of the settings, so a result for another one is
+    rerun, not reused."""
+    value = getattr(args, "eps0_abs", None)
+    if value is None:
+        return list(specs)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"--eps0-abs must be a finite number > 0, got {value}")
+    if getattr(args, "eps0", "relative") != "relative":
+        raise ValueError("--eps0-abs sets eps0 itself; leave --eps0 at its default, relative")
+    return [
+        dataclasses.replace(s, config=s.config.replace(eps0=value, eps0_relative=False))
+        for s in specs
+    ]
 
 
 def finish(summary: dict, names: Sequence[str], paper: dict, out: Path) -> dict:

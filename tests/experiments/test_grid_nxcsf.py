@@ -136,6 +136,28 @@ def test_reading_options_combine_into_named_configurations():
     assert grid_nxcsf.reading_variants(defaults) == [("", {})]
 
 
+def test_eps0_abs_sets_the_threshold_of_every_configuration_and_refuses_bad_values():
+    """--eps0-abs X (an ablation of SPEC 8.1): every spec's eps0 becomes X in payoff units and
+    nothing else changes; without it the specs are untouched."""
+    ap = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
+    grid_nxcsf.add_reading_options(ap)
+    specs = [
+        driver.Spec(net, grid_nxcsf.ENV, grid_nxcsf.make_config(net, 100, 4))
+        for net in ("snn", "mlp")
+    ]
+    assert driver.with_eps0_abs(specs, ap.parse_args([])) == specs
+    changed = driver.with_eps0_abs(specs, ap.parse_args(["--eps0-abs", "50"]))
+    for before, after in zip(specs, changed, strict=True):
+        assert after.config.eps0_abs == 50.0 and after.config.eps0_relative is False
+        assert after.config.replace(eps0=before.config.eps0, eps0_relative=True) == before.config
+        assert (after.name, after.env) == (before.name, before.env)
+    for bad in ("0", "-5", "nan", "inf"):
+        with pytest.raises(ValueError, match="--eps0-abs must be a finite number > 0"):
+            grid_nxcsf.main([*TINY, "--eps0-abs", bad])
+    with pytest.raises(ValueError, match="leave --eps0 at its default"):
+        grid_nxcsf.main([*TINY, "--eps0-abs", "50", "--eps0", "literal"])
+
+
 def test_tcs_ablations_are_offered_to_tcs_scripts_only():
     """--membranes (SPEC 2.7 ablation) and --reselection (SPEC 4.8 ablation) exist only where
     add_reading_options is told tcs=True; 'reset' sets tcs_membranes under the '-memreset'
