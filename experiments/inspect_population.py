@@ -14,6 +14,12 @@ For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.f
 - one-action classifiers: the share that advocate the same action wherever they match;
 - experience: the median number of reinforcements per macroclassifier and the share never
   reinforced (under TCS most set members leave without an update, SPEC 4.7);
+- who holds the fitness: the share of classifiers whose error is below eps0 (accurate, SPEC
+  1.11), the Spearman rank correlation of experience with fitness per micro (over the reinforced
+  ones), and per experience bin (0, 1-9, 10-49, 50+ updates) the share of the macroclassifiers,
+  of the fitness and of the deletion votes (SPEC 1.16);
+- under TCS, how the explore trials' action sets were dropped so far (the run's counters): the
+  shares of drops by timeout, by no member matching, by the roulette and forced (SPEC 4.6-4.7);
 - flicker: each state evaluated 6 times in a row with membranes carried from fresh (as a set in
   control under TCS evaluates them, SPEC 2.7), the share of consecutive evaluations in which a
   classifier's decoded action, and its match bit, change; 0 for the MLP, which has no state;
@@ -50,6 +56,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy import stats
 
 import envs
 from experiments.common import format_table, require_at_least, write_json
@@ -81,6 +88,45 @@ def _match_all(net, alive, states, table, config) -> tuple[np.ndarray, np.ndarra
 
 
 REPEATS = 6  # evaluations of one input in a row with carried membranes (`flicker`)
+
+
+EXPERIENCE_BINS = {"0": (0, 0), "1-9": (1, 9), "10-49": (10, 49), "50+": (50, np.inf)}
+
+
+def fitness_holders(experience, num, fitness, error, votes, eps0_abs: float) -> dict:
+    """Who holds the fitness (numpy arrays over the live macroclassifiers): the share with error
+    below eps0_abs, the Spearman correlation of experience with fitness per micro over the
+    reinforced ones (NaN with fewer than 3 or no variation), and per EXPERIENCE_BINS bin the
+    share of macroclassifiers, of fitness and of deletion votes."""
+    reinforced = experience > 0
+    rho = float("nan")
+    fpm = fitness / np.maximum(num, 1)
+    if reinforced.sum() >= 3 and np.ptp(experience[reinforced]) > 0 and np.ptp(fpm[reinforced]) > 0:
+        rho = float(stats.spearmanr(experience[reinforced], fpm[reinforced])[0])
+    total_f, total_v, n = max(fitness.sum(), 1e-30), max(votes.sum(), 1e-30), max(len(num), 1)
+    bins = {}
+    for name, (lo, hi) in EXPERIENCE_BINS.items():
+        m = (experience >= lo) & (experience <= hi)
+        bins[name] = {
+            "share": float(m.sum() / n),
+            "fitness_share": float(fitness[m].sum() / total_f),
+            "vote_share": float(votes[m].sum() / total_v),
+        }
+    return {
+        "accurate_share": float(np.mean(error < eps0_abs)) if error.size else 0.0,
+        "experience_fitness_spearman": rho,
+        "by_experience": bins,
+    }
+
+
+DROPS = ("drop_timeout", "drop_none_match", "drop_roulette", "drop_forced")
+
+
+def drop_shares(counters: dict, seed_index: int) -> dict:
+    """The shares of a TCS run's explore drops so far by cause (`Run.counters`), {} if none."""
+    counts = {k: int(np.asarray(counters[k])[seed_index]) for k in DROPS if k in counters}
+    total = sum(counts.values())
+    return {k.removeprefix("drop_"): v / total for k, v in counts.items()} if total else {}
 
 
 @functools.cache
@@ -136,6 +182,8 @@ def match_profile(run: Run, seed_index: int, states: jax.Array) -> dict:
     num = np.asarray(pop.num)[alive]
     fitness = np.asarray(pop.fitness)[alive]
     experience = np.asarray(pop.exp)[alive]
+    error = np.asarray(pop.error)[alive]
+    votes = np.asarray(xcsf.deletion_votes(pop, run.config))[alive]
     generality = match.mean(axis=0)
     n_actions = run.kernels.n_actions
     counts = np.stack([(match & (act == a)).sum(axis=0) for a in range(n_actions)])
@@ -158,6 +206,7 @@ def match_profile(run: Run, seed_index: int, states: jax.Array) -> dict:
         # How much of the population has been reinforced at all (under TCS many never are).
         "experience_median": float(np.median(experience)) if experience.size else 0.0,
         "never_reinforced_share": float(np.mean(experience == 0)) if experience.size else 0.0,
+        **fitness_holders(experience, num, fitness, error, votes, run.config.eps0_abs),
         # The same input evaluated REPEATS times with carried membranes: how often the advocated
         # action and the match bit change (0 for the MLP, which has no state).
         "action_flicker": float(flicker_act[:, alive].mean()),
@@ -515,7 +564,10 @@ def inspect(run: Run, n_states: int = 256) -> list[dict]:
     out = []
     for i, seed in enumerate(run.seeds):
         trial = greedy_values(run, i)
-        out.append({"seed": seed, **match_profile(run, i, states), "greedy_trial": trial})
+        drops = drop_shares(run.counters, i) if run.config.tcs else {}
+        out.append(
+            {"seed": seed, **match_profile(run, i, states), "greedy_trial": trial, "drops": drops}
+        )
     return out
 
 
@@ -536,6 +588,23 @@ def _row(r: dict) -> list[str]:
         f"{t['pa_over_v_star']:.2f}",
         f"{np.nanmedian(t['pa_gap']):.1f}",
     ]
+
+
+def _print_holders(r: dict, eps0_abs: float) -> None:
+    """The lines `main` prints for one seed's fitness holders and, under TCS, drops."""
+    bins = ", ".join(
+        f"{name}: {100 * b['share']:.1f}% / {100 * b['fitness_share']:.1f}% / "
+        f"{100 * b['vote_share']:.1f}%"
+        for name, b in r["by_experience"].items()
+    )
+    print(
+        f"seed {r['seed']}: accurate (error < {eps0_abs:g}) {100 * r['accurate_share']:.1f}%, "
+        f"Spearman(experience, F/num) {r['experience_fitness_spearman']:+.2f}; "
+        f"by updates, share of classifiers / fitness / deletion votes: {bins}"
+    )
+    if r["drops"]:
+        drops = ", ".join(f"{k} {100 * v:.1f}%" for k, v in r["drops"].items())
+        print(f"  explore action sets dropped by: {drops}")
 
 
 def _print_sets(seed: int, n_trials: int, sp: dict, tcs_run: bool) -> None:
@@ -629,6 +698,8 @@ def main(argv: list[str] | None = None) -> list[dict] | dict:
     ]
     print(f"{args.checkpoint}: {run.env_name}, {run.config.net}, N = {run.config.N}")
     print(format_table(header, [_row(r) for r in report]))
+    for r in report:
+        _print_holders(r, run.config.eps0_abs)
     for i, r in enumerate(report if args.set_trials else []):
         r["sets"] = set_profile(run, i, args.set_trials)
         _print_sets(r["seed"], args.set_trials, r["sets"], run.config.tcs)

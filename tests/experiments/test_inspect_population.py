@@ -11,7 +11,7 @@ import pytest
 import envs
 from envs.gridworld import GridParams
 from experiments import inspect_population
-from jaxlcs import networks, xcsf
+from jaxlcs import ga, networks, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import empty, random_networks
 from jaxlcs.runner import Run
@@ -42,10 +42,67 @@ def test_report_figures_are_in_range_and_v_star_starts_at_the_probe_optimum(ckpt
     exp = np.asarray(pop.exp[0])[np.asarray(pop.alive[0])]
     assert seed["experience_median"] == np.median(exp)
     assert seed["never_reinforced_share"] == pytest.approx(np.mean(exp == 0))
+    # Who holds the fitness, against the host reference of the deletion votes (jaxlcs.ga).
+    cfg = Run.load(ckpt).config
+    alive = np.asarray(pop.alive[0])
+    num, fit, err = (np.asarray(getattr(pop, k)[0])[alive] for k in ("num", "fitness", "error"))
+    votes = ga.deletion_votes(
+        *(np.asarray(getattr(pop, k)[0]) for k in ("as_size", "num", "fitness", "exp", "alive")),
+        cfg.theta_del,
+        cfg.delta,
+    )[alive]
+    assert seed["accurate_share"] == pytest.approx(np.mean(err < cfg.eps0_abs))
+    for name, (lo, hi) in inspect_population.EXPERIENCE_BINS.items():
+        m = (exp >= lo) & (exp <= hi)
+        b = seed["by_experience"][name]
+        assert b["share"] == pytest.approx(m.mean())
+        assert b["fitness_share"] == pytest.approx(fit[m].sum() / fit.sum(), abs=1e-6)
+        assert b["vote_share"] == pytest.approx(votes[m].sum() / votes.sum(), rel=1e-4, abs=1e-6)
+    assert seed["drops"] == {}  # not a TCS run
     trial = seed["greedy_trial"]
     assert trial["mode"] == "probe" and len(trial["observations"]) == trial["steps"]
     # The probe starts 28 or 29 moves from the goal (SPEC 5.2), so V* = 1000 * 0.95^(n* - 1).
     assert min(abs(trial["v_star"][0] - 1000 * 0.95**n) for n in (27, 28)) < 1e-6 * 1000
+
+
+def _average_ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 1..n with ties given their mean rank."""
+    order = np.argsort(x, kind="stable")
+    ranks = np.empty(len(x))
+    ranks[order] = np.arange(1, len(x) + 1)
+    for v in np.unique(x):
+        ranks[x == v] = ranks[x == v].mean()
+    return ranks
+
+
+def test_fitness_holders_bins_and_rank_correlation():
+    """Hand-made arrays: the bins split by updates, the shares are of macroclassifiers, fitness
+    and votes, and the correlation is Spearman's over the reinforced classifiers only."""
+    experience = np.array([0, 0, 1, 5, 9, 10, 49, 50, 120, 7])
+    num = np.array([1, 2, 1, 1, 3, 1, 1, 2, 1, 1])
+    fitness = np.array([0.5, 0.1, 0.9, 0.8, 0.9, 0.3, 0.2, 0.2, 0.05, 0.6])
+    error = np.array([1.0, 9.0, 2.0, 4.9, 5.0, 30.0, 7.0, 60.0, 80.0, 3.0])
+    votes = np.array([1.0, 2.0, 1.0, 1.0, 3.0, 1.0, 1.0, 40.0, 50.0, 1.0])
+    h = inspect_population.fitness_holders(experience, num, fitness, error, votes, 5.0)
+    assert h["accurate_share"] == pytest.approx(0.4)  # errors 1, 2, 4.9 and 3; 5 is not < 5
+    assert {k: b["share"] for k, b in h["by_experience"].items()} == pytest.approx(
+        {"0": 0.2, "1-9": 0.4, "10-49": 0.2, "50+": 0.2}
+    )
+    assert h["by_experience"]["50+"]["fitness_share"] == pytest.approx(0.25 / fitness.sum())
+    assert h["by_experience"]["50+"]["vote_share"] == pytest.approx(90 / votes.sum())
+    r = experience > 0
+    a, b = _average_ranks(experience[r]), _average_ranks((fitness / num)[r])
+    assert h["experience_fitness_spearman"] == pytest.approx(np.corrcoef(a, b)[0, 1])
+    assert h["experience_fitness_spearman"] < 0  # the unfit old ones, as at the paper's N
+    flat = inspect_population.fitness_holders(experience, num, 0.5 * num, error, votes, 5.0)
+    assert np.isnan(flat["experience_fitness_spearman"])  # F/num all equal: no correlation
+    counters = {"drop_timeout": [9, 0], "drop_none_match": [1, 0], "drop_roulette": [0, 0]}
+    assert inspect_population.drop_shares(counters, 0) == {
+        "timeout": 0.9,
+        "none_match": 0.1,
+        "roulette": 0.0,
+    }
+    assert inspect_population.drop_shares(counters, 1) == {}
 
 
 @pytest.mark.parametrize("net", ["mlp", "snn"])
