@@ -6,7 +6,9 @@
 The paper's settings (SPEC 5.5): N = 3000, 500 trials, each classifier born with 6 hidden neurons
 whose links are enabled with p = 0.5, mu psi tau ~ U(0, 0.02] and omega ~ U(0, 1]; TCS with
 phi 0.45, rho 0.005. The paper gives no Khepera timeout; 200 control periods (as the other
-continuous tasks) is our reading [A], `--timeout` changes it. A bump ends the action set
+continuous tasks) is our reading [A], `--timeout` changes it. `--phi` changes the reward's
+discount (an ablation: over ~75 formations the paper's 0.45 leaves e^(-0.45 * 75) * 1000, about
+2e-12, of the goal's reward; README, Khepera). A bump ends the action set
 (SPEC 5.5). Steps-to-goal counts [M] formations (paper: about 75 at the start, near optimal by
 300 trials).
 
@@ -53,7 +55,7 @@ PROFILES = {  # no probe start in the arena
 PAPER = {"recomputed_share": {"snn": 0.68}}
 
 
-def make_config(n: int, max_hidden: int, timeout: int = 200) -> XCSFConfig:
+def make_config(n: int, max_hidden: int, timeout: int = 200, phi: float = 0.45) -> XCSFConfig:
     return XCSFConfig(
         net="snn",
         N=n,
@@ -62,7 +64,7 @@ def make_config(n: int, max_hidden: int, timeout: int = 200) -> XCSFConfig:
         birth_link_p=0.5,
         rate_init_max=(0.02, 0.02, 1.0, 0.02),
         tcs=True,
-        phi=0.45,
+        phi=phi,
         rho=0.005,
         timeout=timeout,
     )
@@ -120,11 +122,18 @@ def main(argv: list[str] | None = None) -> dict:
     ap = experiment_parser(__doc__, "the quick profile", "N=3000, 500 trials", population=True)
     ap.add_argument("--timeout", type=int, default=200, help="TCS timeout, control periods")
     ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
+    ap.add_argument(
+        "--phi",
+        type=float,
+        default=0.45,
+        help="TCS reward discount per [M] formation (default: the paper's 0.45; others are an "
+        "ablation)",
+    )
     args = ap.parse_args(argv)
     name, profile = driver.profile_of(args, PROFILES)
     params = KheperaParams(max_steps=args.max_steps or profile["max_steps"])
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
-    specs = [driver.Spec("snn", ENV, make_config(n, h, args.timeout), params)]
+    specs = [driver.Spec("snn", ENV, make_config(n, h, args.timeout, args.phi), params)]
     summary = driver.run_profile("khepera", args, PROFILES, specs, ["snn"], PAPER)
     out = driver.results_folder("khepera", args, name)
     entry = summary["configs"]["snn"]

@@ -112,6 +112,10 @@ def test_khepera_config_follows_the_paper():
     assert cfg.tcs and cfg.net == "snn" and cfg.N == 3000
     assert cfg.initial_hidden == 6 and cfg.birth_link_p == 0.5
     assert cfg.rate_init_max == (0.02, 0.02, 1.0, 0.02)
+    assert (cfg.phi, cfg.rho, cfg.timeout) == (0.45, 0.005, 200)
+    assert khepera.make_config(3000, 16, phi=0.05).replace(phi=0.45) == cfg  # --phi, an ablation
+    with pytest.raises(ValueError, match="phi"):
+        khepera.main(["--trials", "2", "--N", "60", "--max-hidden", "8", "--phi", "-1"])
     shares = khepera.switch_shares(
         {
             "action_switches": [68, 0],
