@@ -52,7 +52,7 @@ def _optimised_xla():
     arithmetic, and the suite otherwise compiles with most optimisations off (tests/conftest.py).
     The flag is read at compilation and is not part of a jitted function's cache key, so these
     tests compile through their own `evaluate`, used nowhere else."""
-    before = jax.config._read("jax_disable_most_optimizations")
+    before = jax.config.read("jax_disable_most_optimizations")
     jax.config.update("jax_disable_most_optimizations", False)
     yield
     jax.config.update("jax_disable_most_optimizations", before)
