@@ -183,6 +183,19 @@ def add_reading_options(ap: argparse.ArgumentParser, tcs: bool = False) -> None:
         )
 
 
+def add_phi_option(ap: argparse.ArgumentParser, default: float) -> None:
+    """`--phi`: eq. 7's reward discount per unit of t_t, an ablation of the paper's value (0 makes
+    the goal's payoff the same however late in the trial it comes). The config refuses a
+    negative value with a `ValueError` naming phi."""
+    ap.add_argument(
+        "--phi",
+        type=float,
+        default=default,
+        help=f"TCS reward discount per unit of t_t, eq. 7 (default: the paper's {default}; "
+        "others are an ablation)",
+    )
+
+
 def reading_variants(args, net: str = "snn") -> list[tuple[str, dict]]:
     """(config-name suffix, XCSFConfig overrides) for every combination of the readings the
     command line asked for, the default combination first. For an MLP `net` the `snn_only`

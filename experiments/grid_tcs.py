@@ -15,7 +15,8 @@ ablation of SPEC 4.8: a continuing set explores by a roulette over its members r
 actions). `--snn-input current` "-inputcurrent" (an ablation of SPEC 2.4: the input values drive
 the spiking hidden layer directly instead of through input neurons, which from fresh membranes
 give one spike train for every input in [0.225, 0.701); spiking configurations only;
-`experiments.common.READINGS`).
+`experiments.common.READINGS`). `--phi` sets eq. 7's reward discount (default the paper's 0.45;
+others are an ablation, kept in the configuration's settings).
 Results, checkpoints and resumption as `experiments.driver`.
 """
 
@@ -24,7 +25,12 @@ from __future__ import annotations
 import sys
 
 from experiments import driver, grid_nxcsf
-from experiments.common import add_reading_options, experiment_parser, reading_variants
+from experiments.common import (
+    add_phi_option,
+    add_reading_options,
+    experiment_parser,
+    reading_variants,
+)
 from jaxlcs.config import XCSFConfig
 
 ENV = "gridworld"
@@ -49,7 +55,7 @@ def make_config(
     net: str, n: int, max_hidden: int, base: str = DEFAULT_TIME_BASE, **overrides
 ) -> XCSFConfig:
     return XCSFConfig(
-        net=net, N=n, max_hidden=max_hidden, tcs=True, tcs_time_base=base, **TCS, **overrides
+        net=net, N=n, max_hidden=max_hidden, tcs=True, tcs_time_base=base, **{**TCS, **overrides}
     )
 
 
@@ -62,6 +68,7 @@ def main(argv: list[str] | None = None) -> dict:
         "--time-base", choices=["formations", "steps", "both"], default=DEFAULT_TIME_BASE
     )
     add_reading_options(ap, tcs=True)
+    add_phi_option(ap, TCS["phi"])
     args = ap.parse_args(argv)
     _, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
@@ -69,7 +76,11 @@ def main(argv: list[str] | None = None) -> dict:
     n = args.N or profile["N"]
     max_hidden = args.max_hidden or profile["max_hidden"]
     specs = [
-        driver.Spec(config_name(net, b) + suffix, ENV, make_config(net, n, max_hidden, b, **kw))
+        driver.Spec(
+            config_name(net, b) + suffix,
+            ENV,
+            make_config(net, n, max_hidden, b, phi=args.phi, **kw),
+        )
         for net in nets
         for suffix, kw in reading_variants(args, net)
         for b in bases

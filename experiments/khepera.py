@@ -27,7 +27,7 @@ import numpy as np
 
 from envs.khepera import KheperaParams, plot_arena
 from experiments import driver
-from experiments.common import experiment_parser, write_json
+from experiments.common import add_phi_option, experiment_parser, write_json
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
 
@@ -122,13 +122,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = experiment_parser(__doc__, "the quick profile", "N=3000, 500 trials", population=True)
     ap.add_argument("--timeout", type=int, default=200, help="TCS timeout, control periods")
     ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
-    ap.add_argument(
-        "--phi",
-        type=float,
-        default=0.45,
-        help="TCS reward discount per [M] formation (default: the paper's 0.45; others are an "
-        "ablation)",
-    )
+    add_phi_option(ap, 0.45)
     args = ap.parse_args(argv)
     name, profile = driver.profile_of(args, PROFILES)
     params = KheperaParams(max_steps=args.max_steps or profile["max_steps"])

@@ -50,6 +50,19 @@ def test_grid_tcs_resumes_an_interrupted_configuration(tmp_path, capsys):
     assert _summary(out)["configs"]["mlp"]["seeds"] == [0, 1]
 
 
+def test_grid_tcs_phi_is_an_ablation_in_the_settings(tmp_path, capsys):
+    out = tmp_path / "tcs"
+    one = ["--trials", "2", "--N", "60", "--seeds", "1", "--max-hidden", "2", "--no-progress"]
+    grid_tcs.main([*one, "--net", "mlp", "--phi", "0", "--out", str(out)])
+    assert _summary(out)["configs"]["mlp"]["config"]["phi"] == 0.0
+    # Another phi is other settings: the finished result is not reused.
+    grid_tcs.main([*one, "--net", "mlp", "--out", str(out)])
+    assert "for other settings; rerunning" in capsys.readouterr().out
+    assert _summary(out)["configs"]["mlp"]["config"]["phi"] == 0.45
+    with pytest.raises(ValueError, match="phi"):
+        grid_tcs.main([*one, "--net", "mlp", "--phi", "-0.1", "--out", str(out)])
+
+
 def test_small_step_specs_follow_the_paper():
     specs = {s.name: s for s in grid_tcs_small_step.specs(100, 4, baselines=True)}
     assert specs["step0.05"].env == "gridworld" and specs["step0.05"].config.timeout == 20
