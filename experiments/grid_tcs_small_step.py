@@ -8,7 +8,9 @@
 step-0.005 world (trial cap 2000 moves, SPEC 5.3) with timeout 200, where an optimal probe is n*
 moves in ceil(n*/200) formations. `--baselines` adds the paper's two negative results at 0.005:
 spiking N-XCSF without TCS ("snn-xcs-step0.005") and MLP-TCS ("mlp-tcs-step0.005"); the 201x201
-Q-learner is part of `python -m experiments.grid_qlearning`. Results as `experiments.driver`.
+Q-learner is part of `python -m experiments.grid_qlearning`. `--phi` sets eq. 7's discount in every
+TCS configuration (default the paper's 0.45; others are an ablation). Results as
+`experiments.driver`.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from __future__ import annotations
 import sys
 
 from experiments import driver, grid_tcs
-from experiments.common import experiment_parser
+from experiments.common import add_phi_option, experiment_parser
 from experiments.grid_tcs import TCS
 from jaxlcs.config import XCSFConfig
 
@@ -32,9 +34,11 @@ NAMES = ("step0.05", "step0.005")
 SMALL = "gridworld-small-step"
 
 
-def specs(n: int, max_hidden: int, baselines: bool = False) -> list[driver.Spec]:
+def specs(
+    n: int, max_hidden: int, baselines: bool = False, phi: float = TCS["phi"]
+) -> list[driver.Spec]:
     def cfg(net="snn", tcs=True, timeout=TCS["timeout"]):
-        tcs_args = {**TCS, "timeout": timeout} if tcs else {}
+        tcs_args = {**TCS, "timeout": timeout, "phi": phi} if tcs else {}
         return XCSFConfig(net=net, N=n, max_hidden=max_hidden, tcs=tcs, **tcs_args)
 
     out = [
@@ -54,9 +58,11 @@ def main(argv: list[str] | None = None) -> dict:
         __doc__, "the quick profile", "N=20000, 20000 trials, 10 seeds", population=True
     )
     ap.add_argument("--baselines", action="store_true", help="also non-TCS SNN and MLP-TCS")
+    add_phi_option(ap, TCS["phi"])
     args = ap.parse_args(argv)
     _, profile = driver.profile_of(args, PROFILES)
-    sp = specs(args.N or profile["N"], args.max_hidden or profile["max_hidden"], args.baselines)
+    n, max_hidden = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
+    sp = specs(n, max_hidden, args.baselines, args.phi)
     names = [s.name for s in sp]
     return driver.run_profile("grid_tcs_small_step", args, PROFILES, sp, names, PAPER)
 

@@ -3,7 +3,8 @@
     python -m experiments.mountain_car --quick
     python -m experiments.mountain_car --paper   # N = 1000, 5000 trials, 10 seeds
 
-phi 0.45, rho 0.005, timeout 200; inputs scaled to [0, 1]; actions decoded as (H,H) forward,
+phi 0.45 (`--phi` changes it, an ablation), rho 0.005, timeout 200; inputs scaled to [0, 1];
+actions decoded as (H,H) forward,
 (L,L) backward, mixed no push (SPEC 2.6, 5.4). There is no probe start here, so no time to
 stability: the curves record discrete steps and [M] formations of every exploit trial (the
 paper: one [M] per trial from any start within about 100 trials). Results as `experiments.driver`.
@@ -34,6 +35,7 @@ import numpy as np
 import envs
 from experiments import driver
 from experiments.common import (
+    add_phi_option,
     add_reading_options,
     experiment_parser,
     reading_variants,
@@ -55,7 +57,7 @@ TCS = {"phi": 0.45, "rho": 0.005, "timeout": 200}
 
 
 def make_config(n: int, max_hidden: int, net: str = "snn", **overrides) -> XCSFConfig:
-    return XCSFConfig(net=net, N=n, max_hidden=max_hidden, tcs=True, **TCS, **overrides)
+    return XCSFConfig(net=net, N=n, max_hidden=max_hidden, tcs=True, **{**TCS, **overrides})
 
 
 PUSH_LEFT, NO_PUSH, PUSH_RIGHT = 0, 1, 2  # the env's actions (envs/mountain_car.py)
@@ -148,13 +150,14 @@ def main(argv: list[str] | None = None) -> dict:
         help="greedy trials per seed comparing the final policy with push-with-velocity (0: skip)",
     )
     add_reading_options(ap, tcs=True)
+    add_phi_option(ap, TCS["phi"])
     args = ap.parse_args(argv)
     require_at_least("--policy-starts", args.policy_starts, 0)
     name, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
     specs = [
-        driver.Spec(net + suffix, ENV, make_config(n, h, net, **overrides))
+        driver.Spec(net + suffix, ENV, make_config(n, h, net, phi=args.phi, **overrides))
         for net in nets
         for suffix, overrides in reading_variants(args, net)
     ]

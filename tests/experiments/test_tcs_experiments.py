@@ -63,6 +63,18 @@ def test_grid_tcs_phi_is_an_ablation_in_the_settings(tmp_path, capsys):
         grid_tcs.main([*one, "--net", "mlp", "--phi", "-0.1", "--out", str(out)])
 
 
+def test_small_step_and_mountain_car_take_phi():
+    specs = grid_tcs_small_step.specs(100, 4, baselines=True, phi=0.0)
+    assert [s.config.phi for s in specs if s.config.tcs] == [0.0, 0.0, 0.0]
+    assert mountain_car.make_config(100, 4, phi=0.1).phi == 0.1
+    assert mountain_car.make_config(100, 4).phi == 0.45
+    one = ["--trials", "2", "--N", "60", "--seeds", "1", "--no-progress"]
+    with pytest.raises(ValueError, match="phi"):
+        grid_tcs_small_step.main([*one, "--phi", "-1"])
+    with pytest.raises(ValueError, match="phi"):
+        mountain_car.main([*one, "--phi", "-1"])
+
+
 def test_small_step_specs_follow_the_paper():
     specs = {s.name: s for s in grid_tcs_small_step.specs(100, 4, baselines=True)}
     assert specs["step0.05"].env == "gridworld" and specs["step0.05"].config.timeout == 20
