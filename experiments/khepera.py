@@ -53,9 +53,10 @@ PROFILES = {  # no probe start in the arena
     },
 }
 PAPER = {"recomputed_share": {"snn": 0.68}}
+PHI = 0.45  # [P] Sect. 9 keeps Sect. 8's TCS discount; `--phi` changes it (an ablation)
 
 
-def make_config(n: int, max_hidden: int, timeout: int = 200, phi: float = 0.45) -> XCSFConfig:
+def make_config(n: int, max_hidden: int, timeout: int = 200, phi: float = PHI) -> XCSFConfig:
     return XCSFConfig(
         net="snn",
         N=n,
@@ -122,7 +123,7 @@ def main(argv: list[str] | None = None) -> dict:
     ap = experiment_parser(__doc__, "the quick profile", "N=3000, 500 trials", population=True)
     ap.add_argument("--timeout", type=int, default=200, help="TCS timeout, control periods")
     ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
-    add_phi_option(ap, 0.45)
+    add_phi_option(ap, PHI)
     args = ap.parse_args(argv)
     name, profile = driver.profile_of(args, PROFILES)
     params = KheperaParams(max_steps=args.max_steps or profile["max_steps"])
