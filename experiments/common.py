@@ -183,16 +183,17 @@ def add_reading_options(ap: argparse.ArgumentParser, tcs: bool = False) -> None:
         )
 
 
-def add_phi_option(ap: argparse.ArgumentParser, default: float) -> None:
+def add_phi_option(ap: argparse.ArgumentParser) -> None:
     """`--phi`: eq. 7's reward discount per unit of t_t, an ablation of the paper's value (0 makes
-    the goal's payoff the same however late in the trial it comes). The config refuses a
-    negative value with a `ValueError` naming phi."""
+    the goal's payoff the same however late in the trial it comes). Left out, every configuration
+    keeps its own (the paper's 0.45 in Sects. 8-9); given, `driver.run_profile` sets it on every
+    TCS configuration (`driver.with_phi`)."""
     ap.add_argument(
         "--phi",
         type=float,
-        default=default,
-        help=f"TCS reward discount per unit of t_t, eq. 7 (default: the paper's {default}; "
-        "others are an ablation)",
+        default=None,
+        help="TCS reward discount per unit of t_t, eq. 7 (default: the paper's 0.45; "
+        "others are an ablation, kept in the settings)",
     )
 
 

@@ -270,7 +270,7 @@ def run_profile(
     """`run_specs` with the seeds, trials and folder of the command line's profile, then the
     table. Profiles map "quick"/"paper" to at least {"seeds", "trials"}."""
     name, profile = profile_of(args, profiles)
-    specs = with_eps0_abs(specs, args)
+    specs = with_phi(with_eps0_abs(specs, args), args)
     out = results_folder(experiment, args, name)
     summary = run_specs(
         experiment,
@@ -300,6 +300,20 @@ def with_eps0_abs(specs: Sequence[Spec], args) -> list[Spec]:
         raise ValueError("--eps0-abs sets eps0 itself; leave --eps0 at its default, relative")
     return [
         dataclasses.replace(s, config=s.config.replace(eps0=value, eps0_relative=False))
+        for s in specs
+    ]
+
+
+def with_phi(specs: Sequence[Spec], args) -> list[Spec]:
+    """The specs with `--phi X` (`common.add_phi_option`) applied to every TCS configuration, or
+    unchanged without it; non-TCS baselines have no eq. 7 and keep theirs. phi is part of the
+    settings, so a result for another one is rerun, not reused; the config refuses a negative
+    value with a `ValueError` naming phi."""
+    value = getattr(args, "phi", None)
+    if value is None:
+        return list(specs)
+    return [
+        dataclasses.replace(s, config=s.config.replace(phi=value)) if s.config.tcs else s
         for s in specs
     ]
 

@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> dict:
         "--time-base", choices=["formations", "steps", "both"], default=DEFAULT_TIME_BASE
     )
     add_reading_options(ap, tcs=True)
-    add_phi_option(ap, TCS["phi"])
+    add_phi_option(ap)
     args = ap.parse_args(argv)
     _, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> dict:
         driver.Spec(
             config_name(net, b) + suffix,
             ENV,
-            make_config(net, n, max_hidden, b, phi=args.phi, **kw),
+            make_config(net, n, max_hidden, b, **kw),
         )
         for net in nets
         for suffix, kw in reading_variants(args, net)

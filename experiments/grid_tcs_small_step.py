@@ -34,11 +34,9 @@ NAMES = ("step0.05", "step0.005")
 SMALL = "gridworld-small-step"
 
 
-def specs(
-    n: int, max_hidden: int, baselines: bool = False, phi: float = TCS["phi"]
-) -> list[driver.Spec]:
+def specs(n: int, max_hidden: int, baselines: bool = False) -> list[driver.Spec]:
     def cfg(net="snn", tcs=True, timeout=TCS["timeout"]):
-        tcs_args = {**TCS, "timeout": timeout, "phi": phi} if tcs else {}
+        tcs_args = {**TCS, "timeout": timeout} if tcs else {}
         return XCSFConfig(net=net, N=n, max_hidden=max_hidden, tcs=tcs, **tcs_args)
 
     out = [
@@ -58,11 +56,11 @@ def main(argv: list[str] | None = None) -> dict:
         __doc__, "the quick profile", "N=20000, 20000 trials, 10 seeds", population=True
     )
     ap.add_argument("--baselines", action="store_true", help="also non-TCS SNN and MLP-TCS")
-    add_phi_option(ap, TCS["phi"])
+    add_phi_option(ap)
     args = ap.parse_args(argv)
     _, profile = driver.profile_of(args, PROFILES)
     n, max_hidden = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
-    sp = specs(n, max_hidden, args.baselines, args.phi)
+    sp = specs(n, max_hidden, args.baselines)
     names = [s.name for s in sp]
     return driver.run_profile("grid_tcs_small_step", args, PROFILES, sp, names, PAPER)
 

@@ -53,10 +53,9 @@ PROFILES = {  # no probe start in the arena
     },
 }
 PAPER = {"recomputed_share": {"snn": 0.68}}
-PHI = 0.45  # [P] Sect. 9 keeps Sect. 8's TCS discount; `--phi` changes it (an ablation)
 
 
-def make_config(n: int, max_hidden: int, timeout: int = 200, phi: float = PHI) -> XCSFConfig:
+def make_config(n: int, max_hidden: int, timeout: int = 200) -> XCSFConfig:
     return XCSFConfig(
         net="snn",
         N=n,
@@ -65,7 +64,7 @@ def make_config(n: int, max_hidden: int, timeout: int = 200, phi: float = PHI) -
         birth_link_p=0.5,
         rate_init_max=(0.02, 0.02, 1.0, 0.02),
         tcs=True,
-        phi=phi,
+        phi=0.45,  # [P] Sect. 9 keeps Sect. 8's TCS discount; `--phi` changes it (an ablation)
         rho=0.005,
         timeout=timeout,
     )
@@ -123,12 +122,12 @@ def main(argv: list[str] | None = None) -> dict:
     ap = experiment_parser(__doc__, "the quick profile", "N=3000, 500 trials", population=True)
     ap.add_argument("--timeout", type=int, default=200, help="TCS timeout, control periods")
     ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
-    add_phi_option(ap, PHI)
+    add_phi_option(ap)
     args = ap.parse_args(argv)
     name, profile = driver.profile_of(args, PROFILES)
     params = KheperaParams(max_steps=args.max_steps or profile["max_steps"])
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
-    specs = [driver.Spec("snn", ENV, make_config(n, h, args.timeout, args.phi), params)]
+    specs = [driver.Spec("snn", ENV, make_config(n, h, args.timeout), params)]
     summary = driver.run_profile("khepera", args, PROFILES, specs, ["snn"], PAPER)
     out = driver.results_folder("khepera", args, name)
     entry = summary["configs"]["snn"]

@@ -150,14 +150,14 @@ def main(argv: list[str] | None = None) -> dict:
         help="greedy trials per seed comparing the final policy with push-with-velocity (0: skip)",
     )
     add_reading_options(ap, tcs=True)
-    add_phi_option(ap, TCS["phi"])
+    add_phi_option(ap)
     args = ap.parse_args(argv)
     require_at_least("--policy-starts", args.policy_starts, 0)
     name, profile = driver.profile_of(args, PROFILES)
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
     specs = [
-        driver.Spec(net + suffix, ENV, make_config(n, h, net, phi=args.phi, **overrides))
+        driver.Spec(net + suffix, ENV, make_config(n, h, net, **overrides))
         for net in nets
         for suffix, overrides in reading_variants(args, net)
     ]

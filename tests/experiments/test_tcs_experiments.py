@@ -1,11 +1,12 @@
 """The TCS experiment scripts end to end on tiny profiles: configs, files, table, skip, resume."""
 
+import argparse
 import json
 
 import numpy as np
 import pytest
 
-from experiments import grid_tcs, grid_tcs_small_step, khepera, mountain_car
+from experiments import driver, grid_tcs, grid_tcs_small_step, khepera, mountain_car
 from jaxlcs.runner import Run
 
 TINY = ["--trials", "4", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
@@ -63,16 +64,28 @@ def test_grid_tcs_phi_is_an_ablation_in_the_settings(tmp_path, capsys):
         grid_tcs.main([*one, "--net", "mlp", "--phi", "-0.1", "--out", str(out)])
 
 
-def test_small_step_and_mountain_car_take_phi():
-    specs = grid_tcs_small_step.specs(100, 4, baselines=True, phi=0.0)
-    assert [s.config.phi for s in specs if s.config.tcs] == [0.0, 0.0, 0.0]
-    assert mountain_car.make_config(100, 4, phi=0.1).phi == 0.1
-    assert mountain_car.make_config(100, 4).phi == 0.45
+def test_phi_reaches_every_tcs_config_and_no_baseline():
+    specs = grid_tcs_small_step.specs(100, 4, baselines=True)
+    assert driver.with_phi(specs, argparse.Namespace(phi=None)) == specs
+    changed = driver.with_phi(specs, argparse.Namespace(phi=0.0))
+    for before, after in zip(specs, changed, strict=True):
+        if before.config.tcs:
+            assert after.config == before.config.replace(phi=0.0) and before.config.phi == 0.45
+        else:  # the non-TCS baseline has no eq. 7 to change
+            assert after == before
+    assert [s.name for s in changed if s.config.tcs] == [
+        "step0.05",
+        "step0.005",
+        "mlp-tcs-step0.005",
+    ]
+    # Every TCS script takes --phi; the config's own check refuses a negative one.
     one = ["--trials", "2", "--N", "60", "--seeds", "1", "--no-progress"]
     with pytest.raises(ValueError, match="phi"):
         grid_tcs_small_step.main([*one, "--phi", "-1"])
     with pytest.raises(ValueError, match="phi"):
         mountain_car.main([*one, "--phi", "-1"])
+    with pytest.raises(ValueError, match="phi"):
+        khepera.main(["--trials", "2", "--N", "60", "--max-hidden", "8", "--phi", "-1"])
 
 
 def test_small_step_specs_follow_the_paper():
@@ -138,9 +151,6 @@ def test_khepera_config_follows_the_paper():
     assert cfg.initial_hidden == 6 and cfg.birth_link_p == 0.5
     assert cfg.rate_init_max == (0.02, 0.02, 1.0, 0.02)
     assert (cfg.phi, cfg.rho, cfg.timeout) == (0.45, 0.005, 200)
-    assert khepera.make_config(3000, 16, phi=0.05).replace(phi=0.45) == cfg  # --phi, an ablation
-    with pytest.raises(ValueError, match="phi"):
-        khepera.main(["--trials", "2", "--N", "60", "--max-hidden", "8", "--phi", "-1"])
     shares = khepera.switch_shares(
         {
             "action_switches": [68, 0],
