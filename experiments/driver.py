@@ -119,7 +119,7 @@ def summarise_config(results: dict) -> dict:
     return entry
 
 
-def _values(entry: dict, col: str) -> list[float] | None:
+def column_values(entry: dict, col: str) -> list[float] | None:
     if col not in entry["metrics"]:
         return None
     return [np.nan if v is None else v for v in entry["metrics"][col]["values"]]
@@ -133,7 +133,7 @@ def table(summary: dict, names: Sequence[str], paper: dict) -> str:
     header += ["p (ours)", "p (paper)"]
     rows = []
     for col in COLUMNS:
-        vals = [_values(summary["configs"][n], col) for n in names]
+        vals = [column_values(summary["configs"][n], col) for n in names]
         if all(v is None for v in vals):
             continue
         ours = []
@@ -188,7 +188,7 @@ def run_specs(
             # A result from before env params were recorded ran on the env's defaults: it is
             # reused only for a spec that asks for the defaults.
             legacy = params if spec.env_params is None else None
-            if _entry_settings(entry, legacy) == want:
+            if entry_settings(entry, legacy) == want:
                 print(f"{spec.name}: finished earlier, skipping (use --force to rerun)")
                 continue
             print(f"{spec.name}: the result in {summary_path} is for other settings; rerunning")
@@ -240,7 +240,7 @@ def _settings(config: XCSFConfig, env: str, env_params, n_trials: int, seeds) ->
     return _config_settings(_json(config)), env, _json(env_params), n_trials, seeds
 
 
-def _entry_settings(entry: dict, legacy_params=None) -> tuple:
+def entry_settings(entry: dict, legacy_params=None) -> tuple:
     """`_settings` of a finished summary entry. A config field the entry predates counts as its
     default; an entry without env params counts as run with `legacy_params` (None: unknown, which
     matches nothing)."""

@@ -56,9 +56,9 @@ def _load(folder: Path) -> dict:
 
 
 def _settings(entry: dict) -> dict:
-    """What every folder's entry must share: `driver._entry_settings` less the seeds (a config
+    """What every folder's entry must share: `driver.entry_settings` less the seeds (a config
     field an entry predates counts as its default), and whether it ran probes."""
-    config, env, env_params, n_trials, _ = driver._entry_settings(entry)
+    config, env, env_params, n_trials, _ = driver.entry_settings(entry)
     settings = {"config": config, "env": env, "env_params": env_params, "n_trials": n_trials}
     return {**settings, "probes": entry.get("probes", True)}
 

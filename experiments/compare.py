@@ -1,0 +1,189 @@
+"""Two finished configurations side by side, seed by seed, with t-tests: an ablation against its
+baseline, one seed range against another, or one experiment's configuration against another's.
+
+    python -m experiments.grid_tcs --quick --net snn --out results/tcs-phi045
+    python -m experiments.grid_tcs --quick --net snn --phi 0 --out results/tcs-phi0
+    python -m experiments.compare results/tcs-phi045 results/tcs-phi0
+    python -m experiments.compare results/grid_tcs-quick:snn results/grid_tcs-quick:mlp
+
+Each argument is a results folder (`experiments.driver`'s layout) or `FOLDER:NAME` for one of its
+configurations; a folder that holds one configuration needs no name. What is compared, per seed:
+- the experiment tables' columns from `summary.json` (stability over the stabilised seeds only, as
+  in the tables; μ, neurons, connectivity, macroclassifiers, the final exploit steps, [M]
+  formations under TCS, and goal share);
+- from the probe curves (`<name>_curves.npz`), where both have probes: the share of optimal
+  probes over the whole run and over its last 10%, the share that reached the goal, and the
+  longest streak of optimal probes (50 make a run stable, SPEC 5.2).
+
+The table gives mean ± std over seeds and Student's two-sample p (`jaxlcs.metrics.ttest`); above it
+are the settings that differ between the two (config fields, env, env params, trials), so the
+table says what the comparison is of. `--json PATH` also writes it all to a file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from experiments import driver
+from experiments.common import format_table, mean_std_text, read_json, write_json
+from jaxlcs import metrics
+
+PROBE_COLUMNS = (
+    "optimal_probes",
+    "optimal_probes_last10",
+    "probe_goal",
+    "longest_optimal_streak",
+)
+
+
+def longest_streak(optimal) -> np.ndarray:
+    """[S, K] bool -> [S] int: the longest run of consecutive True per row."""
+    rows = np.asarray(optimal, bool)
+    if rows.ndim != 2:
+        raise ValueError(f"optimal must be [seeds, probes], got shape {rows.shape}")
+    out = np.zeros(rows.shape[0], int)
+    for s, row in enumerate(rows):
+        run = 0
+        for v in row:
+            run = run + 1 if v else 0
+            out[s] = max(out[s], run)
+    return out
+
+
+def probe_columns(curves) -> dict[str, np.ndarray]:
+    """Per-seed probe statistics from a curves file's arrays (empty without probes)."""
+    if "probe_optimal" not in curves or np.asarray(curves["probe_optimal"]).shape[-1] == 0:
+        return {}
+    opt = np.asarray(curves["probe_optimal"], bool)
+    tail = max(1, opt.shape[1] // 10)
+    out = {
+        "optimal_probes": opt.mean(axis=1),
+        "optimal_probes_last10": opt[:, -tail:].mean(axis=1),
+        "longest_optimal_streak": longest_streak(opt).astype(float),
+    }
+    if "probe_goal" in curves:
+        out["probe_goal"] = np.asarray(curves["probe_goal"], bool).mean(axis=1)
+    return out
+
+
+def load(arg: str) -> dict:
+    """{"label", "folder", "name", "entry", "columns": {column: [S] per-seed values}} for one
+    `FOLDER[:NAME]` argument; a `ValueError` says what is missing."""
+    folder, _, name = arg.partition(":")
+    folder = Path(folder)
+    summary = read_json(folder / "summary.json")
+    configs = summary.get("configs", {})
+    if not configs:
+        raise ValueError(
+            f"{folder} holds no finished configuration (no summary.json with configs): finish "
+            "or resume its run first"
+        )
+    if not name:
+        if len(configs) > 1:
+            raise ValueError(
+                f"{folder} holds {len(configs)} configurations; name one as {folder}:NAME, "
+                f"NAME one of {sorted(configs)}"
+            )
+        (name,) = configs
+    if name not in configs:
+        raise ValueError(f"{folder} has no configuration {name!r}; it has {sorted(configs)}")
+    entry = configs[name]
+    columns = {}
+    for col in driver.COLUMNS:
+        values = driver.column_values(entry, col)
+        if values is not None:
+            columns[col] = np.asarray(values, float)
+    curves_path = folder / f"{name}_curves.npz"
+    if entry.get("probes", True) and curves_path.exists():
+        with np.load(curves_path) as curves:
+            columns.update(probe_columns(curves))
+    return {"label": arg, "folder": str(folder), "name": name, "entry": entry, "columns": columns}
+
+
+def differing_settings(a: dict, b: dict) -> list[tuple[str, object, object]]:
+    """(setting, a's value, b's value) for every setting the two entries do not share: config
+    fields (the LIF kernel choice and other execution fields excluded, as `experiments.driver`
+    does), env, env params, trials, probes."""
+    ca, ea, pa, na, _ = driver.entry_settings(a["entry"])
+    cb, eb, pb, nb, _ = driver.entry_settings(b["entry"])
+    out = [(k, ca.get(k), cb.get(k)) for k in sorted(set(ca) | set(cb)) if ca.get(k) != cb.get(k)]
+    for key, va, vb in (("env", ea, eb), ("env_params", pa, pb), ("n_trials", na, nb)):
+        if va != vb:
+            out.append((key, va, vb))
+    probes = a["entry"].get("probes", True), b["entry"].get("probes", True)
+    if probes[0] != probes[1]:
+        out.append(("probes", *probes))
+    return out
+
+
+def compare(a: dict, b: dict) -> dict:
+    """Per column: both sides' per-seed values, mean ± std, and the t-test (stability over the
+    stabilised seeds only, as the tables)."""
+    rows = {}
+    for col in (*driver.COLUMNS, *PROBE_COLUMNS):
+        if col not in a["columns"] or col not in b["columns"]:
+            continue
+        va, vb = a["columns"][col], b["columns"][col]
+        t, p, n1, n2 = metrics.ttest(va, vb)
+        rows[col] = {
+            "a": metrics.summarise(va),
+            "b": metrics.summarise(vb),
+            "t": None if not np.isfinite(t) else t,
+            "p": None if not np.isfinite(p) else p,
+            "n": [n1, n2],
+        }
+    return rows
+
+
+def _text(col: str, values: np.ndarray) -> str:
+    text = mean_std_text(values)
+    if col == "stability":
+        text += f" ({int(np.isfinite(values).sum())}/{values.size} stable)"
+    return text
+
+
+def report(a: dict, b: dict) -> str:
+    lines = [f"A: {a['label']} ({a['name']}, seeds {a['entry'].get('seeds')})"]
+    lines.append(f"B: {b['label']} ({b['name']}, seeds {b['entry'].get('seeds')})")
+    diff = differing_settings(a, b)
+    if diff:
+        lines.append("settings that differ (A | B):")
+        lines += [f"  {k}: {va} | {vb}" for k, va, vb in diff]
+    else:
+        lines.append("same settings (only the seeds may differ)")
+    rows = []
+    for col, r in compare(a, b).items():
+        p = "n/a" if r["p"] is None else f"{r['p']:.3g}"
+        rows.append([col, _text(col, a["columns"][col]), _text(col, b["columns"][col]), p])
+    lines.append(format_table(["metric", "A", "B", "p"], rows))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("a", help="FOLDER or FOLDER:NAME (the baseline)")
+    ap.add_argument("b", help="FOLDER or FOLDER:NAME (compared with A)")
+    ap.add_argument("--json", type=Path, help="also write the comparison to this file")
+    args = ap.parse_args(argv)
+    a, b = load(args.a), load(args.b)
+    print(report(a, b))
+    out = {
+        "a": {k: a[k] for k in ("label", "folder", "name")} | {"seeds": a["entry"].get("seeds")},
+        "b": {k: b[k] for k in ("label", "folder", "name")} | {"seeds": b["entry"].get("seeds")},
+        "differing_settings": [list(d) for d in differing_settings(a, b)],
+        "metrics": compare(a, b),
+    }
+    if args.json:
+        write_json(args.json, out)
+    sys.stdout.flush()
+    return out
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

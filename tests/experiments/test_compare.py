@@ -1,0 +1,75 @@
+"""experiments.compare: two finished configurations side by side, seed by seed, with t-tests."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from experiments import compare, grid_nxcsf
+
+TINY = ["--trials", "4", "--N", "60", "--max-hidden", "4", "--no-progress", "--net", "mlp"]
+
+
+@pytest.fixture(scope="module")
+def folders(tmp_path_factory):
+    root = tmp_path_factory.mktemp("compare")
+    grid_nxcsf.main([*TINY, "--seeds", "2", "--out", str(root / "n60")])
+    grid_nxcsf.main([*TINY, "--seeds", "2", "--N", "70", "--out", str(root / "n70")])
+    return root
+
+
+def test_longest_streak_of_hand_made_rows():
+    rows = np.array([[1, 1, 0, 1, 1, 1, 0], [0, 0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1, 1]], bool)
+    np.testing.assert_array_equal(compare.longest_streak(rows), [3, 0, 7])
+    with pytest.raises(ValueError, match="seeds, probes"):
+        compare.longest_streak(rows[0])
+
+
+def test_compare_reads_both_runs_and_tests_seed_by_seed(folders, tmp_path, capsys):
+    out = compare.main([str(folders / "n60"), str(folders / "n70"), "--json", str(tmp_path / "c")])
+    text = capsys.readouterr().out
+    assert "settings that differ (A | B):" in text and "N: 60 | 70" in text
+    assert out["differing_settings"] == [["N", 60, 70]]
+    sides = {}
+    for side, name in (("a", "n60"), ("b", "n70")):
+        entry = json.loads((folders / name / "summary.json").read_text())["configs"]["mlp"]
+        curves = np.load(folders / name / "mlp_curves.npz")
+        opt = curves["probe_optimal"].astype(bool)
+        streaks = [max(map(len, "".join("1" if v else "0" for v in r).split("0"))) for r in opt]
+        sides[side] = {
+            "neurons": entry["metrics"]["neurons"]["values"],
+            "macroclassifiers": entry["metrics"]["macroclassifiers"]["values"],
+            "optimal_probes": opt.mean(axis=1),
+            "probe_goal": curves["probe_goal"].mean(axis=1),
+            "longest_optimal_streak": streaks,
+        }
+    for col in ("neurons", "macroclassifiers", "optimal_probes", "probe_goal"):
+        row = out["metrics"][col]
+        np.testing.assert_allclose(row["a"]["values"], sides["a"][col], err_msg=col)
+        np.testing.assert_allclose(row["b"]["values"], sides["b"][col], err_msg=col)
+    assert (
+        out["metrics"]["longest_optimal_streak"]["a"]["values"]
+        == sides["a"]["longest_optimal_streak"]
+    )
+    a, b = sides["a"]["macroclassifiers"], sides["b"]["macroclassifiers"]
+    assert out["metrics"]["macroclassifiers"]["p"] == pytest.approx(stats.ttest_ind(a, b).pvalue)
+    assert json.loads((tmp_path / "c").read_text())["metrics"].keys() == out["metrics"].keys()
+
+
+def test_compare_of_a_run_with_itself_names_the_config_and_refuses_what_is_missing(
+    folders, tmp_path, capsys
+):
+    out = compare.main([f"{folders / 'n60'}:mlp", str(folders / "n60")])
+    assert "same settings" in capsys.readouterr().out and out["differing_settings"] == []
+    assert out["metrics"]["neurons"]["a"] == out["metrics"]["neurons"]["b"]
+    with pytest.raises(ValueError, match="no finished configuration"):
+        compare.main([str(tmp_path), str(folders / "n60")])
+    with pytest.raises(ValueError, match=r"no configuration 'snn'; it has \['mlp'\]"):
+        compare.main([f"{folders / 'n60'}:snn", str(folders / "n70")])
+    two = json.loads((folders / "n60" / "summary.json").read_text())
+    two["configs"]["mlp2"] = two["configs"]["mlp"]
+    (tmp_path / "two").mkdir()
+    (tmp_path / "two" / "summary.json").write_text(json.dumps(two))
+    with pytest.raises(ValueError, match=r"holds 2 configurations; name one .*'mlp', 'mlp2'"):
+        compare.main([str(tmp_path / "two"), str(folders / "n60")])
