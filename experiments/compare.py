@@ -7,7 +7,11 @@ baseline, one seed range against another, or one experiment's configuration agai
     python -m experiments.compare results/grid_tcs-quick:snn results/grid_tcs-quick:mlp
 
 Each argument is a results folder (`experiments.driver`'s layout) or `FOLDER:NAME` for one of its
-configurations; a folder that holds one configuration needs no name. What is compared, per seed:
+configurations; a folder that holds one configuration needs no name. A run that is still going or
+was stopped compares on what its checkpoint holds so far: name the `<name>.ckpt` file itself
+(`python -m experiments.compare results/a/snn.ckpt results/b/snn.ckpt`); its seeds may have done
+different numbers of trials, its "final" figures are the last recorded, and its final exploit
+columns the mean over the last 10% of the exploit trials done. What is compared, per seed:
 - the experiment tables' columns from `summary.json` (stability over the stabilised seeds only, as
   in the tables; μ, neurons, connectivity, macroclassifiers, the final exploit steps, [M]
   formations under TCS, and goal share);
@@ -23,6 +27,7 @@ table says what the comparison is of. `--json PATH` also writes it all to a file
 from __future__ import annotations
 
 import argparse
+import pickle
 import sys
 from pathlib import Path
 
@@ -54,25 +59,72 @@ def longest_streak(optimal) -> np.ndarray:
     return out
 
 
-def probe_columns(curves) -> dict[str, np.ndarray]:
-    """Per-seed probe statistics from a curves file's arrays (empty without probes)."""
-    if "probe_optimal" not in curves or np.asarray(curves["probe_optimal"]).shape[-1] == 0:
+def probe_columns(optimal: list, goal: list | None) -> dict[str, np.ndarray]:
+    """Per-seed probe statistics from each seed's probe curves (they may differ in length, as a
+    checkpoint's seeds do); empty without probes."""
+    opt = [np.asarray(o, bool) for o in optimal]
+    if not opt or min(o.size for o in opt) == 0:
         return {}
-    opt = np.asarray(curves["probe_optimal"], bool)
-    tail = max(1, opt.shape[1] // 10)
     out = {
-        "optimal_probes": opt.mean(axis=1),
-        "optimal_probes_last10": opt[:, -tail:].mean(axis=1),
-        "longest_optimal_streak": longest_streak(opt).astype(float),
+        "optimal_probes": np.array([o.mean() for o in opt]),
+        "optimal_probes_last10": np.array([o[-max(1, o.size // 10) :].mean() for o in opt]),
+        "longest_optimal_streak": np.array([longest_streak(o[None])[0] for o in opt], float),
     }
-    if "probe_goal" in curves:
-        out["probe_goal"] = np.asarray(curves["probe_goal"], bool).mean(axis=1)
+    if goal is not None:
+        out["probe_goal"] = np.array([np.asarray(g, bool).mean() for g in goal])
     return out
+
+
+def checkpoint_entry(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """A summary-like entry and the per-seed columns of a run's checkpoint, so far."""
+    with open(path, "rb") as f:
+        blob = pickle.load(f)
+    if not isinstance(blob, dict) or "curves" not in blob or "config" not in blob:
+        raise ValueError(f"{path} is not a jaxlcs.runner.Run checkpoint")
+    curves = blob["curves"]
+    entry = {
+        "env": blob["env"],
+        "env_params": driver.as_json(blob["env_params"]),
+        "config": driver.as_json(blob["config"]),
+        "n_trials": blob["n_trials"],
+        "probes": blob["probes"],
+        "seeds": [int(s) for s in blob["seeds"]],
+        "ee_done": [int(t) for t in blob["ee_done"]],
+    }
+    columns = {}
+    if blob["probes"]:
+        stability = []
+        for c in curves:
+            t, found = metrics.time_to_stability(np.asarray(c["probe_optimal"], bool)[None])
+            stability.append(float(t[0]) if found[0] else np.nan)
+        columns["stability"] = np.array(stability)
+    for col, stat in driver.METRIC_SOURCE.items():
+        columns[col] = np.array([c[stat][-1] if len(c[stat]) else np.nan for c in curves], float)
+    for col, curve in (
+        ("final_exploit_steps", "exploit_steps"),
+        ("final_exploit_formations", "exploit_formations"),
+        ("final_exploit_goal", "exploit_goal"),
+    ):
+        if all(len(c.get(curve, ())) for c in curves):
+            tails = [np.asarray(c[curve], float) for c in curves]
+            columns[col] = np.array([t[-max(1, t.size // 10) :].mean() for t in tails])
+    if blob["probes"]:
+        goal = [c["probe_goal"] for c in curves] if "probe_goal" in curves[0] else None
+        columns.update(probe_columns([c["probe_optimal"] for c in curves], goal))
+    return entry, columns
 
 
 def load(arg: str) -> dict:
     """{"label", "folder", "name", "entry", "columns": {column: [S] per-seed values}} for one
     `FOLDER[:NAME]` argument; a `ValueError` says what is missing."""
+    if arg.endswith(".ckpt"):
+        path = Path(arg)
+        if not path.is_file():
+            raise ValueError(f"checkpoint {path} does not exist")
+        entry, columns = checkpoint_entry(path)
+        name = path.name.removesuffix(".ckpt").removesuffix(".final")
+        return {"label": arg, "folder": str(path.parent), "name": name, "entry": entry,
+                "columns": columns}  # fmt: skip
     folder, _, name = arg.partition(":")
     folder = Path(folder)
     summary = read_json(folder / "summary.json")
@@ -100,7 +152,9 @@ def load(arg: str) -> dict:
     curves_path = folder / f"{name}_curves.npz"
     if entry.get("probes", True) and curves_path.exists():
         with np.load(curves_path) as curves:
-            columns.update(probe_columns(curves))
+            if "probe_optimal" in curves:
+                goal = list(curves["probe_goal"]) if "probe_goal" in curves else None
+                columns.update(probe_columns(list(curves["probe_optimal"]), goal))
     return {"label": arg, "folder": str(folder), "name": name, "entry": entry, "columns": columns}
 
 
@@ -146,9 +200,17 @@ def _text(col: str, values: np.ndarray) -> str:
     return text
 
 
+def _side(key: str, side: dict) -> str:
+    entry = side["entry"]
+    text = f"{key}: {side['label']} ({side['name']}, seeds {entry.get('seeds')}"
+    if "ee_done" in entry:
+        done, n = entry["ee_done"], entry["n_trials"]
+        text += f", a checkpoint at {done} of {n} explore + exploit trials"
+    return text + ")"
+
+
 def report(a: dict, b: dict) -> str:
-    lines = [f"A: {a['label']} ({a['name']}, seeds {a['entry'].get('seeds')})"]
-    lines.append(f"B: {b['label']} ({b['name']}, seeds {b['entry'].get('seeds')})")
+    lines = [_side("A", a), _side("B", b)]
     diff = differing_settings(a, b)
     if diff:
         lines.append("settings that differ (A | B):")

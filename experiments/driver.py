@@ -220,7 +220,7 @@ def run_specs(
     return summary
 
 
-def _json(obj) -> dict:
+def as_json(obj) -> dict:
     """A config or env params dataclass as summary.json stores it (tuples become lists)."""
     return json.loads(json.dumps(dataclasses.asdict(obj)))
 
@@ -237,18 +237,18 @@ def _config_settings(config: dict) -> dict:
 def _settings(config: XCSFConfig, env: str, env_params, n_trials: int, seeds) -> tuple:
     """What a finished result or a checkpoint must share with a spec to be reused."""
     seeds = [int(s) for s in seeds]
-    return _config_settings(_json(config)), env, _json(env_params), n_trials, seeds
+    return _config_settings(as_json(config)), env, as_json(env_params), n_trials, seeds
 
 
 def entry_settings(entry: dict, legacy_params=None) -> tuple:
     """`_settings` of a finished summary entry. A config field the entry predates counts as its
     default; an entry without env params counts as run with `legacy_params` (None: unknown, which
     matches nothing)."""
-    config = _config_settings({**_json(XCSFConfig()), **entry.get("config", {})})
+    config = _config_settings({**as_json(XCSFConfig()), **entry.get("config", {})})
     if "env_params" in entry:
         params = entry["env_params"]
     else:
-        params = None if legacy_params is None else _json(legacy_params)
+        params = None if legacy_params is None else as_json(legacy_params)
     seeds = [int(s) for s in entry.get("seeds", ())]
     return config, entry.get("env"), params, entry.get("n_trials"), seeds
 

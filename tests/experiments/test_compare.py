@@ -7,6 +7,7 @@ import pytest
 from scipy import stats
 
 from experiments import compare, grid_nxcsf
+from jaxlcs.runner import Run
 
 TINY = ["--trials", "4", "--N", "60", "--max-hidden", "4", "--no-progress", "--net", "mlp"]
 
@@ -73,3 +74,26 @@ def test_compare_of_a_run_with_itself_names_the_config_and_refuses_what_is_missi
     (tmp_path / "two" / "summary.json").write_text(json.dumps(two))
     with pytest.raises(ValueError, match=r"holds 2 configurations; name one .*'mlp', 'mlp2'"):
         compare.main([str(tmp_path / "two"), str(folders / "n60")])
+
+
+def test_a_stopped_run_compares_on_its_checkpoint(folders, tmp_path, capsys):
+    config = grid_nxcsf.make_config("mlp", 60, 4)
+    run = Run(grid_nxcsf.ENV, config, seeds=[0, 1], n_trials=40, record_every=2)
+    while run.ee_done.min() < 6:
+        run.step()
+    run.save(tmp_path / "mlp.ckpt")
+    out = compare.main([str(tmp_path / "mlp.ckpt"), str(folders / "n60")])
+    text = capsys.readouterr().out
+    done = run.ee_done.tolist()
+    assert f"a checkpoint at {done} of 40 explore + exploit trials" in text
+    assert out["differing_settings"] == [["n_trials", 40, 4]]
+    m = out["metrics"]
+    for s, c in enumerate(run.curves):
+        assert m["neurons"]["a"]["values"][s] == pytest.approx(c["connected"][-1])
+        assert m["macroclassifiers"]["a"]["values"][s] == c["macroclassifiers"][-1]
+        assert m["optimal_probes"]["a"]["values"][s] == pytest.approx(np.mean(c["probe_optimal"]))
+        exploit = np.asarray(c["exploit_steps"], float)
+        tail = exploit[-max(1, exploit.size // 10) :].mean()
+        assert m["final_exploit_steps"]["a"]["values"][s] == pytest.approx(tail)
+    with pytest.raises(ValueError, match="does not exist"):
+        compare.main([str(tmp_path / "none.ckpt"), str(folders / "n60")])
