@@ -241,12 +241,14 @@ def _settings(config: XCSFConfig, env: str, env_params, n_trials: int, seeds) ->
 
 
 def entry_settings(entry: dict, legacy_params=None) -> tuple:
-    """`_settings` of a finished summary entry. A config field the entry predates counts as its
-    default; an entry without env params counts as run with `legacy_params` (None: unknown, which
-    matches nothing)."""
+    """`_settings` of a finished summary entry. A config or env-param field the entry predates
+    counts as its default; an entry without env params counts as run with `legacy_params` (None:
+    unknown, which matches nothing)."""
     config = _config_settings({**as_json(XCSFConfig()), **entry.get("config", {})})
     if "env_params" in entry:
         params = entry["env_params"]
+        if entry.get("env") in envs.REGISTRY:  # a param field the entry predates: its default
+            params = {**as_json(envs.make(entry["env"])[1]), **params}
     else:
         params = None if legacy_params is None else as_json(legacy_params)
     seeds = [int(s) for s in entry.get("seeds", ())]

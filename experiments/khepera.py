@@ -8,7 +8,10 @@ whose links are enabled with p = 0.5, mu psi tau ~ U(0, 0.02] and omega ~ U(0, 1
 phi 0.45, rho 0.005. The paper gives no Khepera timeout; 200 control periods (as the other
 continuous tasks) is our reading [A], `--timeout` changes it. `--phi` changes the reward's
 discount (an ablation: over ~75 formations the paper's 0.45 leaves e^(-0.45 * 75) * 1000, about
-2e-12, of the goal's reward; README, Khepera). A bump ends the action set
+2e-12, of the goal's reward; README, Khepera). `--control-period` sets the seconds per action
+(SPEC 5.5 [A], 64 ms by default; an ablation: eq. 7's e^(-rho * t_i) counts periods, so longer
+ones discount the same drive less), keeping the timeout, the trial cap and the bump's reverse cap
+at their lengths in seconds. A bump ends the action set
 (SPEC 5.5). Steps-to-goal counts [M] formations (paper: about 75 at the start, near optimal by
 300 trials).
 
@@ -25,7 +28,7 @@ import sys
 
 import numpy as np
 
-from envs.khepera import KheperaParams, plot_arena
+from envs.khepera import CONTROL_PERIOD, KheperaParams, plot_arena
 from experiments import driver
 from experiments.common import add_phi_option, experiment_parser, write_json
 from jaxlcs.config import XCSFConfig
@@ -53,9 +56,10 @@ PROFILES = {  # no probe start in the arena
     },
 }
 PAPER = {"recomputed_share": {"snn": 0.68}}
+TIMEOUT = 200  # control periods of 64 ms, our reading [A] (the module docstring)
 
 
-def make_config(n: int, max_hidden: int, timeout: int = 200) -> XCSFConfig:
+def make_config(n: int, max_hidden: int, timeout: int = TIMEOUT) -> XCSFConfig:
     return XCSFConfig(
         net="snn",
         N=n,
@@ -118,16 +122,56 @@ def report_extras(config_name: str, entry: dict) -> None:
         )
 
 
-def main(argv: list[str] | None = None) -> dict:
+def periods_for(seconds: float, control_period: float) -> int:
+    """The whole number of control periods (at least 1) nearest a duration in seconds."""
+    return max(1, round(seconds / control_period))
+
+
+def parser():
     ap = experiment_parser(__doc__, "the quick profile", "N=3000, 500 trials", population=True)
-    ap.add_argument("--timeout", type=int, default=200, help="TCS timeout, control periods")
+    ap.add_argument(
+        "--control-period",
+        type=float,
+        default=CONTROL_PERIOD,
+        dest="control_period",
+        help=f"seconds per action (default {CONTROL_PERIOD:g}, SPEC 5.5 [A]; a whole multiple of "
+        "the 8 ms physics step); the timeout, trial cap and reverse cap keep their lengths in "
+        "seconds unless --timeout / --max-steps give them in periods",
+    )
+    ap.add_argument(
+        "--timeout",
+        type=int,
+        help=f"TCS timeout, control periods (default {TIMEOUT} at {CONTROL_PERIOD:g} s)",
+    )
     ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
     add_phi_option(ap)
-    args = ap.parse_args(argv)
-    name, profile = driver.profile_of(args, PROFILES)
-    params = KheperaParams(max_steps=args.max_steps or profile["max_steps"])
+    return ap
+
+
+def make_specs(args) -> list[driver.Spec]:
+    """The run a parsed command line asks for: the paper's settings with its changes, counts in
+    control periods of `--control-period` seconds."""
+    _, profile = driver.profile_of(args, PROFILES)
+    cp = args.control_period
+    if not (np.isfinite(cp) and cp > 0):
+        raise ValueError(f"--control-period must be a number of seconds > 0, got {cp}")
+    default = KheperaParams()
+    params = KheperaParams(
+        control_period=cp,
+        max_steps=periods_for(profile["max_steps"] * CONTROL_PERIOD, cp)
+        if args.max_steps is None
+        else args.max_steps,
+        reverse_max_steps=periods_for(default.reverse_max_steps * CONTROL_PERIOD, cp),
+    )
+    timeout = periods_for(TIMEOUT * CONTROL_PERIOD, cp) if args.timeout is None else args.timeout
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
-    specs = [driver.Spec("snn", ENV, make_config(n, h, args.timeout), params)]
+    return [driver.Spec("snn", ENV, make_config(n, h, timeout), params)]
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parser().parse_args(argv)
+    name, _ = driver.profile_of(args, PROFILES)
+    specs = make_specs(args)
     summary = driver.run_profile("khepera", args, PROFILES, specs, ["snn"], PAPER)
     out = driver.results_folder("khepera", args, name)
     entry = summary["configs"]["snn"]
@@ -139,7 +183,7 @@ def main(argv: list[str] | None = None) -> dict:
         seeds = range(min(TRAJECTORY_SEEDS, len(run.seeds)))
         paths = [greedy_trajectory(run, i) for i in seeds]
         labels = [f"seed {run.seeds[i]}" for i in seeds]
-        plot_arena(paths, path=out / "trajectory.png", params=params, labels=labels)
+        plot_arena(paths, path=out / "trajectory.png", params=specs[0].env_params, labels=labels)
         entry["trajectory_steps"] = [len(xy) for xy in paths]
         lengths = ", ".join(f"{k} {len(xy)}" for k, xy in zip(labels, paths, strict=True))
         print(f"greedy trajectories, control periods: {lengths}; picture: {out / 'trajectory.png'}")

@@ -5,8 +5,11 @@ x + y > 1.6, near a 15 W bulb at (1, 1, 1), from a start with x + y < -1.5 (the 
 Physics is MuJoCo MJX (`arena.xml`); sensors are JAX (`sensors.py`).
 
 Actions (SPEC 2.6): 0 forward (both wheels v_max), 1 right (right wheel halved), 2 left (left wheel
-halved). The heading persists between actions. One action = one control period of 64 ms, run as
-`substeps` MJX steps (8 ms each by default).
+halved). The heading persists between actions. One action = one control period
+(`params.control_period`, 64 ms by default, SPEC 5.5 [A]), run as MJX steps of 64 ms / `substeps`
+(8 ms by default); a longer period is a whole number of the same physics steps, so it changes how
+often the learner decides, not the physics. Every count in control periods (trial cap, reverse
+cap, the learner's TCS timeout and t_i) counts periods of the chosen length.
 
 Wheel slip (SPEC 5.5 [A]): each action draws per-wheel factors 1 + N(0, slip_sigma) that scale the
 commanded wheel speeds for that whole action (and its reverse, if any).
@@ -47,6 +50,7 @@ ARENA_XML = Path(__file__).with_name("arena.xml")
 CONTROL_PERIOD = 0.064  # s, Webots' Khepera examples (SPEC 5.5 [A])
 #: 8 ms physics steps: 16 ms bounces off the walls, 4 ms gives the same contacts at twice the cost.
 DEFAULT_SUBSTEPS = 8
+MAX_CONTROL_PERIOD = 1.024  # s, 16 default periods
 MIN_SUBSTEPS, MAX_SUBSTEPS = 8, 64
 ROBOT_RADIUS = 0.035  # m, SPEC 5.5
 ARENA_HALF = 1.0  # m, walls at x, y = +-1
@@ -84,6 +88,9 @@ class KheperaParams:
       and box); goal_sum: x + y > goal_sum ends the trial, in (start_sum, 1.9).
     - reward: paid at the goal (1000).
     - max_steps: trial cap in control periods, >= 1 (SPEC 5.5 [A]: 10000).
+    - control_period: s per action, in (0, 1.024] and a whole multiple of the physics timestep
+      (64 ms / substeps; checked by `KheperaEnv.validate_params`) (SPEC 5.5 [A]: 0.064, Webots'
+      Khepera examples).
     - reverse_distance: how far a bump backs the robot off, m, in (0, 0.5] (0.10).
     - reverse_max_steps: cap on a reverse in control periods, >= 1 (40, about twice the 21 a free
       0.10 m reverse takes).
@@ -101,6 +108,7 @@ class KheperaParams:
     goal_sum: float = 1.6
     reward: float = 1000.0
     max_steps: int = 10000
+    control_period: float = CONTROL_PERIOD
     reverse_distance: float = 0.10
     reverse_max_steps: int = 40
 
@@ -137,6 +145,12 @@ class KheperaParams:
         )
         check_param("max_steps", self.max_steps, lambda v: v >= 1, "[1, inf)")
         check_param(
+            "control_period",
+            self.control_period,
+            lambda v: (v > 0) & (v <= MAX_CONTROL_PERIOD),
+            f"(0, {MAX_CONTROL_PERIOD:g}] s",
+        )
+        check_param(
             "reverse_distance",
             self.reverse_distance,
             lambda v: (v > 0) & (v <= 0.5),
@@ -165,7 +179,7 @@ def load_model(substeps: int = DEFAULT_SUBSTEPS) -> mujoco.MjModel:
 
 
 class KheperaEnv(Environment[KheperaState, KheperaParams]):
-    """The Khepera arena (module docstring). `substeps` physics steps per 64 ms action (static)."""
+    """The Khepera arena (module docstring). `substeps` physics steps per 64 ms (static)."""
 
     def __init__(
         self, default_params: KheperaParams | None = None, substeps: int = DEFAULT_SUBSTEPS
@@ -185,6 +199,18 @@ class KheperaEnv(Environment[KheperaState, KheperaParams]):
     @property
     def num_actions(self) -> int:
         return 3
+
+    def validate_params(self, params: KheperaParams) -> None:
+        """Host side: `KheperaParams.validate`, and the control period a whole number of physics
+        steps (64 ms / substeps each)."""
+        params.validate()
+        dt = float(self.mj_model.opt.timestep)
+        check_param(
+            "control_period",
+            params.control_period,
+            lambda v: np.abs(v / dt - np.round(v / dt)) < 1e-4,
+            f"whole multiples of the physics timestep {dt:g} s (64 ms / substeps {self.substeps})",
+        )
 
     @property
     def obs_size(self) -> int:
@@ -248,7 +274,8 @@ class KheperaEnv(Environment[KheperaState, KheperaParams]):
         )
         drive = params.v_max * share * slip
         back = -params.v_max * slip
-        n = self.substeps
+        # Physics steps per control period (the params passed validate_params: a whole number).
+        n = jnp.round(params.control_period / self.mj_model.opt.timestep).astype(jnp.int32)
         reverse_cap = params.reverse_max_steps * n
 
         def running(carry: tuple) -> jax.Array:

@@ -334,6 +334,7 @@ def test_no_recompilation_after_warm_up():
         ("goal_sum", 1.95, "(start_sum, 1.9)"),
         ("max_steps", 0, "[1, inf)"),
         ("reverse_distance", 0.0, "(0, 0.5]"),
+        ("control_period", 0.0, "(0, 1.024] s"),
     ],
 )
 def test_bad_params_raise(field, value, allowed):
@@ -343,6 +344,20 @@ def test_bad_params_raise(field, value, allowed):
     assert allowed in str(err.value)
     with pytest.raises(ValueError, match=field):
         ENV.reset(jax.random.PRNGKey(0), bad)
+
+
+def test_a_long_control_period_is_that_many_default_periods_in_one_decision():
+    poses = np.array([[-0.7, -0.7, 0.0], [0.7, -0.7, 1.0], [0.2, 0.6, -2.0], [-0.6, 0.6, 3.0]])
+    actions = np.array([FORWARD, LEFT, RIGHT, FORWARD])
+    short = drive(poses, np.tile(actions, (10, 1)))
+    long = drive(poses, actions[None], params=EXACT.replace(control_period=10 * PERIOD))
+    # The same physics steps under the same wheel commands: the same pose, in one period.
+    np.testing.assert_allclose(long["pose"][-1], short["pose"][-1], atol=1e-5)
+    np.testing.assert_array_equal(long["steps"][-1], 1)
+    np.testing.assert_array_equal(short["steps"][-1], 10)
+    # Not a whole number of 8 ms physics steps: refused, naming the field.
+    with pytest.raises(ValueError, match="control_period must be in whole multiples of the"):
+        ENV.reset(jax.random.PRNGKey(0), PARAMS.replace(control_period=0.1))
 
 
 def test_bad_env_construction_raises():

@@ -114,6 +114,13 @@ def test_finished_result_for_other_env_params_is_rerun_not_reused(tmp_path, caps
     assert "skipping" in run(GridParams(max_steps=40))
     strip_env_params()
     assert "for other settings; rerunning" in run(GridParams(max_steps=40))
+    # An env-param field added after the result was stored counts as its default: reused for
+    # the default, rerun for any other value.
+    summary = json.loads((out / "summary.json").read_text())
+    del summary["configs"]["mlp"]["env_params"]["max_steps"]
+    (out / "summary.json").write_text(json.dumps(summary))
+    assert "skipping" in run(None)
+    assert "for other settings; rerunning" in run(GridParams(max_steps=40))
 
 
 def test_reading_options_combine_into_named_configurations():

@@ -6,6 +6,7 @@ import json
 import numpy as np
 import pytest
 
+from envs.khepera import KheperaParams
 from experiments import driver, grid_tcs, grid_tcs_small_step, khepera, mountain_car
 from jaxlcs.runner import Run
 
@@ -165,6 +166,26 @@ def test_khepera_config_follows_the_paper():
     assert np.isnan(shares["recomputed_share"][1])
     assert shares["exploit_recomputed"] == [3.0, 0.0] and shares["exploit_dont_match"] == [1.0, 0.0]
     assert shares["exploit_recomputed_share"][0] == pytest.approx(0.75)
+
+
+def test_khepera_control_period_keeps_the_counts_lengths_in_seconds():
+    ap = khepera.parser()
+    (paper,) = khepera.make_specs(ap.parse_args(["--paper"]))
+    assert paper.env_params == KheperaParams(max_steps=10000)  # the paper's reading unchanged
+    assert paper.config == khepera.make_config(3000, 16)
+    (long,) = khepera.make_specs(ap.parse_args(["--paper", "--control-period", "0.64"]))
+    # 10000 x 64 ms = 640 s, 40 x 64 ms = 2.56 s and 200 x 64 ms = 12.8 s, in 0.64 s periods.
+    assert long.env_params == KheperaParams(
+        control_period=0.64, max_steps=1000, reverse_max_steps=4
+    )
+    assert long.config == khepera.make_config(3000, 16, timeout=20)
+    args = ap.parse_args(["--control-period", "0.64", "--timeout", "50", "--max-steps", "300"])
+    (given,) = khepera.make_specs(args)
+    assert (given.config.timeout, given.env_params.max_steps) == (50, 300)
+    with pytest.raises(ValueError, match="control-period"):
+        khepera.make_specs(ap.parse_args(["--control-period", "-0.064"]))
+    with pytest.raises(ValueError, match="timeout"):
+        khepera.make_specs(ap.parse_args(["--timeout", "0"]))
 
 
 @pytest.mark.slow
