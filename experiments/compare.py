@@ -146,6 +146,8 @@ def load(arg: str) -> dict:
     entry = configs[name]
     columns = {}
     for col in driver.COLUMNS:
+        if col == "stability" and not entry.get("probes", True):
+            continue  # no probes, no stability (Khepera): not a row of unstable seeds
         values = driver.column_values(entry, col)
         if values is not None:
             columns[col] = np.asarray(values, float)

@@ -74,6 +74,12 @@ def test_compare_of_a_run_with_itself_names_the_config_and_refuses_what_is_missi
     (tmp_path / "two" / "summary.json").write_text(json.dumps(two))
     with pytest.raises(ValueError, match=r"holds 2 configurations; name one .*'mlp', 'mlp2'"):
         compare.main([str(tmp_path / "two"), str(folders / "n60")])
+    # Without probes (Khepera) there is no stability to compare, rather than a row of n/a.
+    two["configs"]["mlp2"] = {**two["configs"]["mlp"], "probes": False}
+    (tmp_path / "two" / "summary.json").write_text(json.dumps(two))
+    out = compare.main([f"{tmp_path / 'two'}:mlp2", f"{tmp_path / 'two'}:mlp"])
+    assert "stability" not in out["metrics"] and "neurons" in out["metrics"]
+    assert ["probes", False, True] in out["differing_settings"]
 
 
 def test_a_stopped_run_compares_on_its_checkpoint(folders, tmp_path, capsys):
