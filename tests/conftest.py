@@ -40,3 +40,25 @@ if os.environ.get("JAXLCS_TEST_COMPILATION_CACHE", "1") != "0":
         "jax_persistent_cache_min_compile_time_secs",
         float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
     )
+
+import gc  # noqa: E402
+
+import jax  # noqa: E402, F811 - also when the cache above is off
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """Drop every compiled program after each test module.
+
+    Each XLA:CPU executable keeps its own memory mappings, and a pytest-xdist worker that
+    compiles a few hundred of them crosses Linux's default limit of 65530 mappings per process
+    (`vm.max_map_count`); the next compile then dies with a segmentation fault inside XLA. At
+    360 tests on 2 workers three suite runs of four crashed so in `tests/jaxlcs/test_tcs.py`,
+    and the one that passed had a worker at 58786 mappings. A module's programs are not
+    reused by the next module (the persistent cache above brings back any that are, cheaply),
+    so clearing the caches between modules bounds the mappings without changing any result.
+    """
+    yield
+    jax.clear_caches()
+    gc.collect()
