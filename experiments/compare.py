@@ -211,19 +211,19 @@ def _side(key: str, side: dict) -> str:
     return text + ")"
 
 
-def report(a: dict, b: dict) -> str:
+def report(a: dict, b: dict, diff: list, rows: dict) -> str:
+    """The printed comparison of `differing_settings(a, b)` and `compare(a, b)`."""
     lines = [_side("A", a), _side("B", b)]
-    diff = differing_settings(a, b)
     if diff:
         lines.append("settings that differ (A | B):")
         lines += [f"  {k}: {va} | {vb}" for k, va, vb in diff]
     else:
         lines.append("same settings (only the seeds may differ)")
-    rows = []
-    for col, r in compare(a, b).items():
+    table = []
+    for col, r in rows.items():
         p = "n/a" if r["p"] is None else f"{r['p']:.3g}"
-        rows.append([col, _text(col, a["columns"][col]), _text(col, b["columns"][col]), p])
-    lines.append(format_table(["metric", "A", "B", "p"], rows))
+        table.append([col, _text(col, a["columns"][col]), _text(col, b["columns"][col]), p])
+    lines.append(format_table(["metric", "A", "B", "p"], table))
     return "\n".join(lines)
 
 
@@ -236,12 +236,13 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--json", type=Path, help="also write the comparison to this file")
     args = ap.parse_args(argv)
     a, b = load(args.a), load(args.b)
-    print(report(a, b))
+    diff, rows = differing_settings(a, b), compare(a, b)
+    print(report(a, b, diff, rows))
     out = {
         "a": {k: a[k] for k in ("label", "folder", "name")} | {"seeds": a["entry"].get("seeds")},
         "b": {k: b[k] for k in ("label", "folder", "name")} | {"seeds": b["entry"].get("seeds")},
-        "differing_settings": [list(d) for d in differing_settings(a, b)],
-        "metrics": compare(a, b),
+        "differing_settings": [list(d) for d in diff],
+        "metrics": rows,
     }
     if args.json:
         write_json(args.json, out)
