@@ -100,11 +100,7 @@ def checkpoint_entry(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
         columns["stability"] = np.array(stability)
     for col, stat in driver.METRIC_SOURCE.items():
         columns[col] = np.array([c[stat][-1] if len(c[stat]) else np.nan for c in curves], float)
-    for col, curve in (
-        ("final_exploit_steps", "exploit_steps"),
-        ("final_exploit_formations", "exploit_formations"),
-        ("final_exploit_goal", "exploit_goal"),
-    ):
+    for col, curve in driver.FINAL_CURVES.items():
         if all(len(c.get(curve, ())) for c in curves):
             tails = [np.asarray(c[curve], float) for c in curves]
             columns[col] = np.array([t[-max(1, t.size // 10) :].mean() for t in tails])

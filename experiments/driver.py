@@ -14,6 +14,7 @@ Layout of an experiment's results folder `<out>/` (what `jaxlcs.plots` and the n
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -43,13 +44,13 @@ METRIC_SOURCE = {
     "connectivity": "connectivity",
     "macroclassifiers": "macroclassifiers",
 }
-COLUMNS = (
-    "stability",
-    *METRIC_SOURCE,
-    "final_exploit_steps",
-    "final_exploit_formations",
-    "final_exploit_goal",
-)
+# Table column -> the curve whose last 10% of exploit trials it averages.
+FINAL_CURVES = {
+    "final_exploit_steps": "exploit_steps",
+    "final_exploit_formations": "exploit_formations",
+    "final_exploit_goal": "exploit_goal",
+}
+COLUMNS = ("stability", *METRIC_SOURCE, *FINAL_CURVES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,11 +78,7 @@ def per_seed_metrics(results: dict) -> dict[str, list]:
     for col, stat in METRIC_SOURCE.items():
         out[col] = [s["final"][stat] for s in seeds]
     tail = max(1, results["n_trials"] // 20)  # the last 10% of exploit trials
-    for col, curve in (
-        ("final_exploit_steps", "exploit_steps"),
-        ("final_exploit_formations", "exploit_formations"),
-        ("final_exploit_goal", "exploit_goal"),
-    ):
+    for col, curve in FINAL_CURVES.items():
         if curve in seeds[0]["curves"]:
             out[col] = [float(np.mean(s["curves"][curve][-tail:])) for s in seeds]
     return out
@@ -240,6 +237,13 @@ def _settings(config: XCSFConfig, env: str, env_params, n_trials: int, seeds) ->
     return _config_settings(as_json(config)), env, as_json(env_params), n_trials, seeds
 
 
+@functools.cache
+def _default_params(env: str) -> dict:
+    """A registered env's default params as summary.json stores them, built once per process
+    (Khepera's load the MJX model). Callers copy it, never change it."""
+    return as_json(envs.make(env)[1])
+
+
 def entry_settings(entry: dict, legacy_params=None) -> tuple:
     """`_settings` of a finished summary entry. A config or env-param field the entry predates
     counts as its default; an entry without env params counts as run with `legacy_params` (None:
@@ -248,7 +252,7 @@ def entry_settings(entry: dict, legacy_params=None) -> tuple:
     if "env_params" in entry:
         params = entry["env_params"]
         if entry.get("env") in envs.REGISTRY:  # a param field the entry predates: its default
-            params = {**as_json(envs.make(entry["env"])[1]), **params}
+            params = {**_default_params(entry["env"]), **params}
     else:
         params = None if legacy_params is None else as_json(legacy_params)
     seeds = [int(s) for s in entry.get("seeds", ())]

@@ -203,7 +203,7 @@ class KheperaEnv(Environment[KheperaState, KheperaParams]):
     def validate_params(self, params: KheperaParams) -> None:
         """Host side: `KheperaParams.validate`, and the control period a whole number of physics
         steps (64 ms / substeps each)."""
-        params.validate()
+        super().validate_params(params)
         dt = float(self.mj_model.opt.timestep)
         check_param(
             "control_period",
