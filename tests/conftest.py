@@ -26,25 +26,25 @@ from pathlib import Path
 
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
-if os.environ.get("JAXLCS_TEST_COMPILATION_CACHE", "1") != "0":
+_CACHE = os.environ.get("JAXLCS_TEST_COMPILATION_CACHE", "1") != "0"
+if _CACHE:
     _DIR = os.environ.setdefault(
         "JAX_COMPILATION_CACHE_DIR", str(Path(__file__).parents[1] / ".pytest_cache" / "jax")
     )
     # Kernels that compile in under half a second are not worth a disk round trip.
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
-    import jax  # noqa: E402 - after the environment, which jax reads when it loads its config
+import gc  # noqa: E402
 
+import jax  # noqa: E402 - after the environment, which jax reads when it loads its config
+import pytest  # noqa: E402
+
+if _CACHE:
     jax.config.update("jax_compilation_cache_dir", _DIR)
     jax.config.update(
         "jax_persistent_cache_min_compile_time_secs",
         float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]),
     )
-
-import gc  # noqa: E402
-
-import jax  # noqa: E402, F811 - also when the cache above is off
-import pytest  # noqa: E402
 
 
 @pytest.fixture(autouse=True, scope="module")
