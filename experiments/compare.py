@@ -45,20 +45,6 @@ PROBE_COLUMNS = (
 )
 
 
-def longest_streak(optimal) -> np.ndarray:
-    """[S, K] bool -> [S] int: the longest run of consecutive True per row."""
-    rows = np.asarray(optimal, bool)
-    if rows.ndim != 2:
-        raise ValueError(f"optimal must be [seeds, probes], got shape {rows.shape}")
-    out = np.zeros(rows.shape[0], int)
-    for s, row in enumerate(rows):
-        run = 0
-        for v in row:
-            run = run + 1 if v else 0
-            out[s] = max(out[s], run)
-    return out
-
-
 def probe_columns(optimal: list, goal: list | None) -> dict[str, np.ndarray]:
     """Per-seed probe statistics from each seed's probe curves (they may differ in length, as a
     checkpoint's seeds do); empty without probes."""
@@ -68,7 +54,9 @@ def probe_columns(optimal: list, goal: list | None) -> dict[str, np.ndarray]:
     out = {
         "optimal_probes": np.array([o.mean() for o in opt]),
         "optimal_probes_last10": np.array([o[-max(1, o.size // 10) :].mean() for o in opt]),
-        "longest_optimal_streak": np.array([longest_streak(o[None])[0] for o in opt], float),
+        "longest_optimal_streak": np.array(
+            [metrics.longest_streak(o[None])[0] for o in opt], float
+        ),
     }
     if goal is not None:
         out["probe_goal"] = np.array([np.asarray(g, bool).mean() for g in goal])

@@ -72,6 +72,20 @@ def time_to_stability(optimal, window: int = STABILITY_WINDOW):
     return xp.where(found, probe_trial_index(start), -1).astype(xp.int32), found
 
 
+def longest_streak(optimal) -> np.ndarray:
+    """[S, K] bool -> [S] int: the longest run of consecutive True per row."""
+    rows = np.asarray(optimal, bool)
+    if rows.ndim != 2:
+        raise ValueError(f"optimal must be [seeds, probes], got shape {rows.shape}")
+    out = np.zeros(rows.shape[0], int)
+    for s, row in enumerate(rows):
+        run = 0
+        for v in row:
+            run = run + 1 if v else 0
+            out[s] = max(out[s], run)
+    return out
+
+
 def stabilised_text(n_stable: int, n_seeds: int) -> str:
     """The table's wording for how many seeds count toward a stability mean."""
     return f"{n_stable} of {n_seeds} seeds stabilised"

@@ -94,6 +94,15 @@ class _OutLayout:
         return jax.tree.unflatten(self.treedef, leaves)
 
 
+def probe_optimal(config: XCSFConfig, goal: bool, steps: int, opt: int, formations: int) -> bool:
+    """Whether a probe counts as optimal (SPEC 5.2): it reached the goal in exactly n* = `opt`
+    moves and, under TCS, with the fewest [M] formations, ceil(n* / timeout)."""
+    optimal = bool(goal) and steps == opt
+    if config.tcs:
+        optimal &= formations == int(tcs.optimal_formations(opt, config.timeout))
+    return optimal
+
+
 def step_counter_names(config: XCSFConfig) -> list[str]:
     """The per-step counters `advance` sums on device, in the column order of `_step_counts`."""
     names = ["cover_failures"]
@@ -536,11 +545,9 @@ class Run:
                 c[f"{kind}_formations"].append(int(out.formations[s]))
             if mode == xcsf.PROBE:
                 opt = int(out.opt[s])
-                optimal = bool(out.goal[s]) and steps == opt
-                if self.config.tcs:  # and the fewest [M] formations (SPEC 5.2)
-                    optimal &= int(out.formations[s]) == int(
-                        tcs.optimal_formations(opt, self.config.timeout)
-                    )
+                optimal = probe_optimal(
+                    self.config, bool(out.goal[s]), steps, opt, int(out.formations[s])
+                )
                 c["probe_steps"].append(steps)
                 c["probe_opt"].append(opt)
                 c["probe_optimal"].append(optimal)

@@ -20,13 +20,6 @@ def folders(tmp_path_factory):
     return root
 
 
-def test_longest_streak_of_hand_made_rows():
-    rows = np.array([[1, 1, 0, 1, 1, 1, 0], [0, 0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1, 1]], bool)
-    np.testing.assert_array_equal(compare.longest_streak(rows), [3, 0, 7])
-    with pytest.raises(ValueError, match="seeds, probes"):
-        compare.longest_streak(rows[0])
-
-
 def test_compare_reads_both_runs_and_tests_seed_by_seed(folders, tmp_path, capsys):
     out = compare.main([str(folders / "n60"), str(folders / "n70"), "--json", str(tmp_path / "c")])
     text = capsys.readouterr().out

@@ -5,12 +5,14 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import t as student_t
 
 from jaxlcs.metrics import (
     first_streak,
+    longest_streak,
     probe_trial_index,
     stabilised_text,
     summarise,
@@ -154,3 +156,10 @@ def test_ttest_drops_nan_and_unstabilised_seeds():
     assert math.isclose(t, _hand_t([1.0, 2.0, 3.0, 4.0], b, pooled=True)[0], rel_tol=1e-12)
     t, p, n1, n2 = ttest([1.0, math.nan], b)
     assert math.isnan(t) and math.isnan(p) and (n1, n2) == (1, 5)
+
+
+def test_longest_streak_of_hand_made_rows():
+    rows = np.array([[1, 1, 0, 1, 1, 1, 0], [0, 0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 1, 1, 1]], bool)
+    np.testing.assert_array_equal(longest_streak(rows), [3, 0, 7])
+    with pytest.raises(ValueError, match="seeds, probes"):
+        longest_streak(rows[0])
