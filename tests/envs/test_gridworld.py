@@ -212,6 +212,57 @@ def test_probe_start_is_jittered_quarter_point() -> None:
     np.testing.assert_array_equal(exact.pos, [0.25, 0.25])
 
 
+def _probe_moves(key: jax.Array, threshold: float, oracle: bool, params: GridParams):
+    """Moves a two-action policy takes from a jittered probe start (and n* there): N once x is
+    past `threshold` (the true x with `oracle`, else the noisy reading), E before."""
+    k0, key = jax.random.split(key)
+    obs, state = ENV.reset_probe(k0, params)
+
+    def body(c, k):
+        obs, state, done, moves = c
+        x = state.pos[0] if oracle else obs[0]
+        action = jnp.where(x >= threshold, N, E)
+        obs2, state2, _, end, _ = ENV.step_env(k, state, action, params)
+        keep = lambda new, old: jnp.where(done, old, new)  # noqa: E731
+        state = jax.tree.map(keep, state2, state)
+        return (keep(obs2, obs), state, done | end, moves + ~done), None
+
+    init = (obs, state, jnp.asarray(False), jnp.asarray(0))
+    (_, _, done, moves), _ = jax.lax.scan(body, init, jax.random.split(key, 60))
+    n_star = optimal_steps(ENV.reset_probe(k0, params)[1].pos, params)
+    return moves, n_star, done
+
+
+probe_moves = jax.jit(jax.vmap(_probe_moves, in_axes=(0, None, None, None)), static_argnums=2)
+
+
+def test_every_probe_start_can_be_solved_in_n_star_moves() -> None:
+    """The probe's optimum is reachable from each jittered start (SPEC 5.2), also from the
+    readings alone. The start is off the lattice, so a move into a wall gains less than a step
+    and, for some starts, costs a move: the policy must stop moving E before x reaches the wall.
+
+    - oracle: E while the true x + step <= 1, then N; it never moves into a wall;
+    - perception: N once the reading x~ >= (1 - step)(1 - noise) = 0.9025, E while below. A
+      reading can exceed that only from x >= 0.9025 / 1.05 (an early N costs nothing), and from
+      x >= 1 - step every reading does, so it never moves E into the wall. 20000 starts: all
+      optimal (scratch check); E into the wall from x >= 0.95 would cost a move for half the
+      starts (those with x0 > 0.25, so the x-wall is a partial step away after 14 moves)."""
+    params = PARAMS["gridworld"]
+    keys = jax.random.split(jax.random.PRNGKey(11), 2000)
+    moves, n_star, done = probe_moves(keys, 1 - params.step + 1e-6, True, params)
+    assert bool(done.all())
+    assert set(np.unique(n_star)) == {28, 29}
+    np.testing.assert_array_equal(moves, n_star)
+    perceived = (1 - params.step) * (1 - params.noise)
+    moves, n_star, done = probe_moves(keys, perceived, False, params)
+    assert bool(done.all())
+    np.testing.assert_array_equal(moves, n_star)
+    # Moving E up to the wall (threshold past 1 - step) wastes a move from 45% of these starts.
+    moves, n_star, _ = probe_moves(keys, 0.999, True, params)
+    late = np.asarray(moves > n_star).mean()
+    assert 0.3 < late < 0.7
+
+
 def test_vmap_over_params_runs_both_step_sizes() -> None:
     batch = GridParams(
         step=jnp.array([0.05, 0.005]),
