@@ -13,8 +13,10 @@ was stopped compares on what its checkpoint holds so far: name the `<name>.ckpt`
 different numbers of trials, its "final" figures are the last recorded, and its final exploit
 columns the mean over the last 10% of the exploit trials done. What is compared, per seed:
 - the experiment tables' columns from `summary.json` (stability over the stabilised seeds only, as
-  in the tables; μ, neurons, connectivity, macroclassifiers, the final exploit steps, [M]
-  formations under TCS, and goal share);
+  in the tables; under TCS also stability_formations, counting a probe optimal when it takes the
+  fewest [M] formations however many moves, from the curves where an older summary lacks it; μ,
+  neurons, connectivity, macroclassifiers, the final exploit steps, [M] formations under TCS,
+  and goal share);
 - from the probe curves (`<name>_curves.npz`), where both have probes: the share of optimal
   probes over the whole run and over its last 10%, the share that reached the goal, and the
   longest streak of optimal probes (50 make a run stable, SPEC 5.2).
@@ -86,6 +88,11 @@ def checkpoint_entry(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
             t, found = metrics.time_to_stability(np.asarray(c["probe_optimal"], bool)[None])
             stability.append(float(t[0]) if found[0] else np.nan)
         columns["stability"] = np.array(stability)
+        if blob["config"].tcs:
+            by_formations = driver.formations_stability(curves, blob["config"].timeout)
+            columns["stability_formations"] = np.array(
+                [np.nan if t is None else float(t) for t in by_formations]
+            )
     for col, stat in driver.METRIC_SOURCE.items():
         columns[col] = np.array([c[stat][-1] if len(c[stat]) else np.nan for c in curves], float)
     for col, curve in driver.FINAL_CURVES.items():
@@ -129,8 +136,9 @@ def load(arg: str) -> dict:
         raise ValueError(f"{folder} has no configuration {name!r}; it has {sorted(configs)}")
     entry = configs[name]
     columns = {}
+    seeds = entry.get("seeds", [])
     for col in driver.COLUMNS:
-        if col == "stability" and not entry.get("probes", True):
+        if col.startswith("stability") and not entry.get("probes", True):
             continue  # no probes, no stability (Khepera): not a row of unstable seeds
         values = driver.column_values(entry, col)
         if values is not None:
@@ -141,6 +149,14 @@ def load(arg: str) -> dict:
             if "probe_optimal" in curves:
                 goal = list(curves["probe_goal"]) if "probe_goal" in curves else None
                 columns.update(probe_columns(list(curves["probe_optimal"]), goal))
+            tcs = entry["config"].get("tcs")
+            if tcs and "stability_formations" not in columns and "probe_formations" in curves:
+                # A summary from before the column: the curves give it.
+                per_seed = [{k: curves[k][i] for k in curves.files} for i in range(len(seeds))]
+                by_formations = driver.formations_stability(per_seed, entry["config"]["timeout"])
+                columns["stability_formations"] = np.array(
+                    [np.nan if t is None else float(t) for t in by_formations]
+                )
     return {"label": arg, "folder": str(folder), "name": name, "entry": entry, "columns": columns}
 
 
@@ -181,7 +197,7 @@ def compare(a: dict, b: dict) -> dict:
 
 def _text(col: str, values: np.ndarray) -> str:
     text = mean_std_text(values)
-    if col == "stability":
+    if col.startswith("stability"):
         text += f" ({int(np.isfinite(values).sum())}/{values.size} stable)"
     return text
 

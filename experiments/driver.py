@@ -50,7 +50,9 @@ FINAL_CURVES = {
     "final_exploit_formations": "exploit_formations",
     "final_exploit_goal": "exploit_goal",
 }
-COLUMNS = ("stability", *METRIC_SOURCE, *FINAL_CURVES)
+# stability_formations: TCS runs only, time to stability counting a probe optimal when it takes
+# the fewest [M] formations, however many moves (`metrics.optimal_probes`, SPEC 5.2 [A]).
+COLUMNS = ("stability", "stability_formations", *METRIC_SOURCE, *FINAL_CURVES)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,12 +77,26 @@ def per_seed_metrics(results: dict) -> dict[str, list]:
         ],
         "stabilised": [s["stabilised"] for s in seeds],
     }
+    if results.get("probes", True) and results["config"].get("tcs"):
+        out["stability_formations"] = formations_stability(
+            [s["curves"] for s in seeds], results["config"]["timeout"]
+        )
     for col, stat in METRIC_SOURCE.items():
         out[col] = [s["final"][stat] for s in seeds]
     tail = max(1, results["n_trials"] // 20)  # the last 10% of exploit trials
     for col, curve in FINAL_CURVES.items():
         if curve in seeds[0]["curves"]:
             out[col] = [float(np.mean(s["curves"][curve][-tail:])) for s in seeds]
+    return out
+
+
+def formations_stability(curves: Sequence[dict], timeout: int) -> list[int | None]:
+    """Per seed, the trial opening the first 50-probe streak of probes that take the fewest [M]
+    formations (`metrics.optimal_probes(..., "formations")`); None where there is none."""
+    out = []
+    for c in curves:
+        t, found = metrics.time_to_stability(metrics.optimal_probes(c, timeout, "formations")[None])
+        out.append(int(t[0]) if found[0] else None)
     return out
 
 
@@ -136,7 +152,7 @@ def table(summary: dict, names: Sequence[str], paper: dict) -> str:
         ours = []
         for n, v in zip(names, vals, strict=True):
             text = "n/a" if v is None else mean_std_text(v)
-            if col == "stability" and v is not None:
+            if col.startswith("stability") and v is not None:
                 text += f" ({summary['configs'][n]['metrics'][col]['n']}/{len(v)} stable)"
             ours.append(text)
         paper_vals = [str(paper.get(col, {}).get(n, "")) for n in names]

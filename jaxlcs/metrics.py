@@ -26,6 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats
 
+from jaxlcs import tcs
+
 STABILITY_WINDOW = 50  # consecutive optimal probes that make a run stable (SPEC 5.2)
 
 
@@ -84,6 +86,32 @@ def longest_streak(optimal) -> np.ndarray:
             run = run + 1 if v else 0
             out[s] = max(out[s], run)
     return out
+
+
+PROBE_CRITERIA = ("moves", "formations")
+
+
+def optimal_probes(curves: dict, timeout: int, criterion: str = "moves") -> np.ndarray:
+    """[K] bool: which of a TCS seed's probes were optimal, from its probe curves (`probe_steps`,
+    `probe_opt`, `probe_goal`, `probe_formations`), under either reading of SPEC 5.2 [A]:
+
+    - "moves": reached the goal in exactly n* moves and the fewest [M] formations,
+      ceil(n* / timeout); the run's own `probe_optimal` (`runner.probe_optimal`);
+    - "formations": reached the goal in the fewest [M] formations, however many moves. The paper
+      calls a run stable after 50 probes with "an optimal steps-to-goal value", and under TCS its
+      steps-to-goal counts [M] formations (SPEC 4.10)."""
+    if criterion not in PROBE_CRITERIA:
+        raise ValueError(f"criterion must be one of {PROBE_CRITERIA}, got {criterion!r}")
+    missing = [k for k in ("probe_steps", "probe_opt", "probe_goal", "probe_formations")
+               if k not in curves]  # fmt: skip
+    if missing:
+        raise ValueError(f"the curves lack {missing} (a TCS run with probes records them)")
+    opt = np.asarray(curves["probe_opt"], int)
+    fewest = np.asarray(curves["probe_formations"], int) == tcs.optimal_formations(opt, timeout)
+    optimal = np.asarray(curves["probe_goal"], bool) & fewest
+    if criterion == "moves":
+        optimal &= np.asarray(curves["probe_steps"], int) == opt
+    return optimal
 
 
 def stabilised_text(n_stable: int, n_seeds: int) -> str:

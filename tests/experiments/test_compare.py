@@ -96,3 +96,32 @@ def test_a_stopped_run_compares_on_its_checkpoint(folders, tmp_path, capsys):
         assert m["final_exploit_steps"]["a"]["values"][s] == pytest.approx(tail)
     with pytest.raises(ValueError, match="does not exist"):
         compare.main([str(tmp_path / "none.ckpt"), str(folders / "n60")])
+
+
+def test_tcs_runs_compare_stability_by_formations_also_from_old_summaries(tmp_path):
+    """A TCS summary from before the stability_formations column: the curves give it. The probe
+    curves are replaced by hand-made ones (60 probes, n* 28): seed 0 takes the fewest formations
+    (2) from probe 5 on, one move over n*; seed 1 always takes 3. So seed 0 is stable by
+    formations at the trial probe 5 follows, 2 * 5 + 1 = 11, and seed 1 never."""
+    from experiments import grid_tcs
+
+    out = tmp_path / "tcs"
+    tiny = ["--trials", "4", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
+    grid_tcs.main([*tiny, "--net", "mlp", "--out", str(out)])
+    summary = json.loads((out / "summary.json").read_text())
+    assert "stability_formations" in summary["configs"]["mlp"]["metrics"]
+    del summary["configs"]["mlp"]["metrics"]["stability_formations"]
+    (out / "summary.json").write_text(json.dumps(summary))
+    path = out / "mlp_curves.npz"
+    with np.load(path) as f:
+        arrays = dict(f)
+    k = 60
+    arrays["probe_opt"] = np.full((2, k), 28)
+    arrays["probe_steps"] = np.full((2, k), 29)
+    arrays["probe_goal"] = np.ones((2, k), bool)
+    arrays["probe_optimal"] = np.zeros((2, k), bool)
+    arrays["probe_formations"] = np.array([[3] * 5 + [2] * 55, [3] * k])
+    np.savez(path, **arrays)
+    rows = compare.main([f"{out}:mlp", f"{out}:mlp"])["metrics"]
+    assert rows["stability_formations"]["a"]["values"] == [11, None]
+    assert rows["stability"]["a"]["values"] == [None, None]

@@ -202,3 +202,26 @@ def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
     assert (out / "trajectory.png").stat().st_size > 0
     (steps,) = entry["trajectory_steps"]  # one seed, one greedy trial
     assert 1 <= steps <= 61
+
+
+def test_tcs_tables_time_stability_also_by_formations_alone():
+    """stability_formations (SPEC 5.2 [A]): a probe is optimal when it takes the fewest [M]
+    formations, however many moves. Hand-built curves: 5 probes in 3 formations, then 55 in 2
+    formations but one move over n*, so only the formations reading stabilises, at the exploit
+    trial that probe 5 follows (index 2 * 5 + 1 = 11)."""
+    k = 60
+    curves = {
+        "probe_opt": np.full(k, 28),
+        "probe_steps": np.full(k, 29),
+        "probe_goal": np.ones(k, bool),
+        "probe_formations": np.array([3] * 5 + [2] * 55),
+        "probe_optimal": np.zeros(k, bool),
+    }
+    final = {"mu": 0.1, "connected": 1.0, "connectivity": 50.0, "macroclassifiers": 10}
+    seed = {"curves": curves, "final": final, "time_to_stability": -1, "stabilised": False}
+    results = {"seeds": [seed], "probes": True, "n_trials": 120,
+               "config": {"tcs": True, "timeout": 20}}  # fmt: skip
+    m = driver.per_seed_metrics(results)
+    assert m["stability"] == [None] and m["stability_formations"] == [11]
+    results["config"]["tcs"] = False
+    assert "stability_formations" not in driver.per_seed_metrics(results)

@@ -13,6 +13,7 @@ from scipy.stats import t as student_t
 from jaxlcs.metrics import (
     first_streak,
     longest_streak,
+    optimal_probes,
     probe_trial_index,
     stabilised_text,
     summarise,
@@ -163,3 +164,30 @@ def test_longest_streak_of_hand_made_rows():
     np.testing.assert_array_equal(longest_streak(rows), [3, 0, 7])
     with pytest.raises(ValueError, match="seeds, probes"):
         longest_streak(rows[0])
+
+
+def _probe_curves(steps, opt, goal, formations):
+    return {
+        "probe_steps": steps,
+        "probe_opt": opt,
+        "probe_goal": goal,
+        "probe_formations": formations,
+    }
+
+
+def test_optimal_probes_under_both_readings_of_a_tcs_optimum():
+    # timeout 20: n* 28 or 29 needs 2 formations, n* 41 needs 3.
+    curves = _probe_curves(
+        steps=[28, 30, 29, 28, 200, 41],
+        opt=[28, 28, 29, 28, 29, 41],
+        goal=[True, True, True, True, False, True],
+        formations=[2, 2, 3, 2, 2, 3],
+    )
+    moves = [True, False, False, True, False, True]
+    formations = [True, True, False, True, False, True]
+    np.testing.assert_array_equal(optimal_probes(curves, 20, "moves"), moves)
+    np.testing.assert_array_equal(optimal_probes(curves, 20, "formations"), formations)
+    with pytest.raises(ValueError, match="criterion"):
+        optimal_probes(curves, 20, "steps")
+    with pytest.raises(ValueError, match="probe_formations"):
+        optimal_probes({k: v for k, v in curves.items() if k != "probe_formations"}, 20)
