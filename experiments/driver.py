@@ -66,7 +66,8 @@ class Spec:
 
 
 def per_seed_metrics(results: dict) -> dict[str, list]:
-    """Table columns per seed from `Run.results()`; stability is None for unstabilised seeds.
+    """Table columns per seed from `Run.results()`; stability is None for unstabilised seeds
+    (and stability_formations, TCS runs with probes only, `formations_stability`).
     final_exploit_*: the mean over the last 10% of exploit trials (formations under TCS only; goal:
     the share of those trials that reached the goal rather than the trial cap)."""
     seeds = results["seeds"]
