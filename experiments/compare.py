@@ -88,7 +88,7 @@ def checkpoint_entry(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
             t, found = metrics.time_to_stability(np.asarray(c["probe_optimal"], bool)[None])
             stability.append(float(t[0]) if found[0] else np.nan)
         columns["stability"] = np.array(stability)
-        if blob["config"].tcs:
+        if blob["config"].tcs and all(k in curves[0] for k in metrics.PROBE_CURVES):
             by_formations = driver.formations_stability(curves, blob["config"].timeout)
             columns["stability_formations"] = np.array(
                 [np.nan if t is None else float(t) for t in by_formations]
@@ -136,7 +136,6 @@ def load(arg: str) -> dict:
         raise ValueError(f"{folder} has no configuration {name!r}; it has {sorted(configs)}")
     entry = configs[name]
     columns = {}
-    seeds = entry.get("seeds", [])
     for col in driver.COLUMNS:
         if col.startswith("stability") and not entry.get("probes", True):
             continue  # no probes, no stability (Khepera): not a row of unstable seeds
@@ -150,9 +149,11 @@ def load(arg: str) -> dict:
                 goal = list(curves["probe_goal"]) if "probe_goal" in curves else None
                 columns.update(probe_columns(list(curves["probe_optimal"]), goal))
             tcs = entry["config"].get("tcs")
-            if tcs and "stability_formations" not in columns and "probe_formations" in curves:
+            has = all(k in curves for k in metrics.PROBE_CURVES)
+            if tcs and has and "stability_formations" not in columns:
                 # A summary from before the column: the curves give it.
-                per_seed = [{k: curves[k][i] for k in curves.files} for i in range(len(seeds))]
+                rows = curves["probe_opt"].shape[0]
+                per_seed = [{k: curves[k][i] for k in metrics.PROBE_CURVES} for i in range(rows)]
                 by_formations = driver.formations_stability(per_seed, entry["config"]["timeout"])
                 columns["stability_formations"] = np.array(
                     [np.nan if t is None else float(t) for t in by_formations]

@@ -78,7 +78,8 @@ def per_seed_metrics(results: dict) -> dict[str, list]:
         ],
         "stabilised": [s["stabilised"] for s in seeds],
     }
-    if results.get("probes", True) and results["config"].get("tcs"):
+    has_curves = all(k in seeds[0]["curves"] for k in metrics.PROBE_CURVES)
+    if results.get("probes", True) and results["config"].get("tcs") and has_curves:
         out["stability_formations"] = formations_stability(
             [s["curves"] for s in seeds], results["config"]["timeout"]
         )

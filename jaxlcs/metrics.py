@@ -89,6 +89,8 @@ def longest_streak(optimal) -> np.ndarray:
 
 
 PROBE_CRITERIA = ("moves", "formations")
+# The probe curves `optimal_probes` reads (checkpoints from before probe_goal lack one).
+PROBE_CURVES = ("probe_steps", "probe_opt", "probe_goal", "probe_formations")
 
 
 def optimal_probes(curves: dict, timeout: int, criterion: str = "moves") -> np.ndarray:
@@ -102,8 +104,7 @@ def optimal_probes(curves: dict, timeout: int, criterion: str = "moves") -> np.n
       steps-to-goal counts [M] formations (SPEC 4.10)."""
     if criterion not in PROBE_CRITERIA:
         raise ValueError(f"criterion must be one of {PROBE_CRITERIA}, got {criterion!r}")
-    missing = [k for k in ("probe_steps", "probe_opt", "probe_goal", "probe_formations")
-               if k not in curves]  # fmt: skip
+    missing = [k for k in PROBE_CURVES if k not in curves]
     if missing:
         raise ValueError(f"the curves lack {missing} (a TCS run with probes records them)")
     opt = np.asarray(curves["probe_opt"], int)

@@ -225,3 +225,7 @@ def test_tcs_tables_time_stability_also_by_formations_alone():
     assert m["stability"] == [None] and m["stability_formations"] == [11]
     results["config"]["tcs"] = False
     assert "stability_formations" not in driver.per_seed_metrics(results)
+    # A checkpoint from before the probe_goal curve finishes without the column.
+    results["config"]["tcs"] = True
+    del curves["probe_goal"]
+    assert "stability_formations" not in driver.per_seed_metrics(results)
