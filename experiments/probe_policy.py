@@ -14,8 +14,9 @@ For each seed of a grid checkpoint (`jaxlcs.runner.Run.save`; a run with probes)
   - wall: it took more than n* moves, all toward the goal, one or more of them clipped by a wall
     (the jittered start is off the lattice, so a move into a wall can gain less than a step);
   - formations: exactly n* moves but more [M] formations than ceil(n* / timeout) (TCS only).
-  Also the moves per probe clipped at a wall and taken away from the goal, and the formations
-  over the fewest.
+  Also the share that reached the goal in the fewest formations however many moves (the
+  `stability_formations` reading, `metrics.optimal_probes`), the moves per probe clipped at a
+  wall and taken away from the goal, and the formations over the fewest.
 - recorded: the run's own probes (its curves): the optimal share over the last `--probes` and
   the longest optimal streak so far (stability needs 50, SPEC 5.2).
 - with `--follow T`: the run continues on a copy (its explore and exploit trials learn and its GA
@@ -88,6 +89,7 @@ def classify(run: Run, record: dict) -> dict:
         "clipped_moves": clipped,
         "away_moves": away,
         "optimal": optimal,
+        "fewest_formations": goal and formations == fewest,
         "cause": cause,
     }
 
@@ -108,6 +110,7 @@ def frozen_summary(probes: list[dict]) -> dict:
     return {
         "probes": n,
         "optimal": sum(p["optimal"] for p in probes) / n,
+        "fewest_formations": sum(p["fewest_formations"] for p in probes) / n,
         **{f"cause_{c}": sum(p["cause"] == c for p in probes) / n for c in CAUSES},
         "clipped_moves": float(np.mean([p["clipped_moves"] for p in probes])),
         "away_moves": float(np.mean([p["away_moves"] for p in probes])),
@@ -206,7 +209,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
         for r, shares in zip(report, follow(run, args.follow, args.follow_probes), strict=True):
             r["follow"] = follow_summary(shares)
     print(f"{args.checkpoint}: {run.env_name}, {run.config.net}, tcs={run.config.tcs}")
-    header = ["seed", "trials", "optimal", *CAUSES, "clipped/probe", "away/probe", "recorded"]
+    header = ["seed", "trials", "optimal", "fewest [M]", *CAUSES, "clipped/probe", "away/probe"]
+    header.append("recorded")
     rows = []
     for r in report:
         f, rec = r["frozen"], r["recorded"]
@@ -215,6 +219,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 str(r["seed"]),
                 str(r["trials_done"]),
                 f"{f['optimal']:.0%}",
+                f"{f['fewest_formations']:.0%}",
                 *(f"{f['cause_' + c]:.0%}" for c in CAUSES),
                 f"{f['clipped_moves']:.2f}",
                 f"{f['away_moves']:.2f}",

@@ -57,6 +57,17 @@ def test_classify_puts_each_failure_down_to_its_cause(moves, kw, cause, clipped,
     assert r["steps"] == len(moves) and r["opt"] == 28
     assert r["clipped_moves"] == clipped and r["away_moves"] == away
     assert r["extra_formations"] == kw.get("formations", 2) - 2  # ceil(28 / 20) = 2
+    assert r["fewest_formations"] == (cause in (None, "wall", "away"))
+
+
+def test_frozen_summary_shares():
+    moves = [[E_] * 14 + [N_] * 14, [E_] * 14 + [(0.04, 0.0)] + [N_] * 14, [E_] * 10]
+    probes = [probe_policy.classify(FAKE_RUN, _probe(m)) for m in moves[:2]]
+    probes.append(probe_policy.classify(FAKE_RUN, _probe(moves[2], goal=False)))
+    f = probe_policy.frozen_summary(probes)
+    assert f["optimal"] == pytest.approx(1 / 3) and f["fewest_formations"] == pytest.approx(2 / 3)
+    assert f["cause_wall"] == pytest.approx(1 / 3) and f["cause_cap"] == pytest.approx(1 / 3)
+    assert f["clipped_moves"] == pytest.approx(1 / 3) and f["extra_formations"] == {0: 3}
 
 
 @pytest.fixture(scope="module")
