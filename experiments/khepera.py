@@ -20,17 +20,24 @@ Besides `experiments.driver`'s results, the summary records how the action chang
 set dropped because members stopped matching: [C] empty, or the roulette picked [D]); the paper
 reports 68% recomputed. `<out>/trajectory.png` draws one greedy trial of each of the first four
 seeds' final populations (`trajectory_steps` in the summary: their lengths, seed by seed).
+`--reference K` also runs a hand-written reactive rule for K trials (`reference_action`: forward,
+turning away from the side whose IR reads above 0.05) as a yardstick for the learnt formations.
 """
 
 from __future__ import annotations
 
+import functools
 import sys
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+import envs
 from envs.khepera import CONTROL_PERIOD, KheperaParams, plot_arena
+from envs.khepera.env import FORWARD, LEFT, RIGHT
 from experiments import driver
-from experiments.common import add_phi_option, experiment_parser, write_json
+from experiments.common import add_phi_option, experiment_parser, require_at_least, write_json
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
 
@@ -94,6 +101,69 @@ def switch_shares(counters: dict) -> dict:
     return out
 
 
+#: The reference policy turns when an IR reading exceeds this: a wall within ~9.5 mm, and the
+#: lowest reading a fresh spiking input neuron tells from 0 (0.051, findings: "What a spiking net
+#: sees of its input").
+REFERENCE_IR = 0.05
+
+
+def reference_action(obs: jax.Array, ir_threshold: float = REFERENCE_IR) -> jax.Array:
+    """The reference policy, a hand-written reactive rule (not the paper's): forward until one of
+    the learner's IR inputs (obs[..., :3], sensors 0, 2, 5) reads above `ir_threshold`, then turn
+    away: left when the right-hand sensor 5 reads the most, right otherwise. It ignores the
+    light."""
+    ir = obs[..., :3]
+    near = jnp.max(ir, axis=-1) > ir_threshold
+    turn = jnp.where(ir[..., 2] > jnp.maximum(ir[..., 0], ir[..., 1]), LEFT, RIGHT)
+    return jnp.where(near, turn, FORWARD).astype(jnp.int32)
+
+
+@functools.cache
+def _reference_trial(timeout: int, ir_threshold: float):
+    env, _ = envs.make(ENV)
+
+    def trial(key, params):
+        key, k0 = jax.random.split(key)
+        obs, state = env.reset(k0, params)
+
+        def body(c):
+            obs, state, _, key, periods, bumps, formations, t_i, goal = c
+            key, k = jax.random.split(key)
+            obs, state, _, done, info = env.step(
+                k, state, reference_action(obs, ir_threshold), params
+            )
+            t_i = t_i + 1
+            drop = info["bump"] | (t_i >= timeout)
+            formations = formations + (drop & ~done)
+            t_i = jnp.where(drop, 0, t_i)
+            return (obs, state, done, key, info["steps"], bumps + info["bump"], formations, t_i,
+                    info["goal"])  # fmt: skip
+
+        zero = jnp.asarray(0)
+        init = (obs, state, jnp.asarray(False), key, zero, zero, jnp.asarray(1), zero,
+                jnp.asarray(False))  # fmt: skip
+        c = jax.lax.while_loop(lambda c: ~c[2], body, init)
+        return {"periods": c[4], "bumps": c[5], "formations": c[6], "goal": c[8]}
+
+    return jax.jit(trial)
+
+
+def reference_report(
+    params: KheperaParams, n_trials: int, timeout: int = TIMEOUT, ir_threshold=REFERENCE_IR
+) -> dict:
+    """`reference_action` over n_trials fresh starts (keys 0, 1, ...): per trial its control
+    periods (reverses included, the env's `steps`), bumps, [M] formations as the learner would
+    count them (one at the start, one after each bump and after every `timeout` actions since the
+    last, as the learner's sets time out) and whether it reached the goal; and their means."""
+    trial = _reference_trial(int(timeout), float(ir_threshold))
+    rows = [jax.device_get(trial(jax.random.PRNGKey(k), params)) for k in range(n_trials)]
+    out = {k: [r[k].item() for r in rows] for k in ("periods", "bumps", "formations", "goal")}
+    for k in ("periods", "bumps", "formations", "goal"):
+        out[f"mean_{k}"] = float(np.mean(out[k]))
+    out.update(trials=n_trials, timeout=int(timeout), ir_threshold=float(ir_threshold))
+    return out
+
+
 TRAJECTORY_SEEDS = 4  # seeds whose greedy trial trajectory.png draws (readable up to ~4 lines)
 
 
@@ -145,6 +215,13 @@ def parser():
     )
     ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
     add_phi_option(ap)
+    ap.add_argument(
+        "--reference",
+        type=int,
+        default=0,
+        help="also run the hand-written reference policy (`reference_action`) for this many "
+        "trials (default 0: skip) and record its periods, bumps, [M] formations and goal share",
+    )
     return ap
 
 
@@ -170,6 +247,7 @@ def make_specs(args) -> list[driver.Spec]:
 
 def main(argv: list[str] | None = None) -> dict:
     args = parser().parse_args(argv)
+    require_at_least("--reference", args.reference, 0)  # before the run, not after it
     name, _ = driver.profile_of(args, PROFILES)
     specs = make_specs(args)
     summary = driver.run_profile("khepera", args, PROFILES, specs, ["snn"], PAPER)
@@ -187,6 +265,15 @@ def main(argv: list[str] | None = None) -> dict:
         entry["trajectory_steps"] = [len(xy) for xy in paths]
         lengths = ", ".join(f"{k} {len(xy)}" for k, xy in zip(labels, paths, strict=True))
         print(f"greedy trajectories, control periods: {lengths}; picture: {out / 'trajectory.png'}")
+    if args.reference:
+        ref = reference_report(specs[0].env_params, args.reference, specs[0].config.timeout)
+        entry["reference"] = ref
+        print(
+            f"reference policy (forward, turn away from IR > {ref['ir_threshold']:g}), "
+            f"{ref['trials']} trials: {ref['mean_formations']:.1f} [M] formations, "
+            f"{ref['mean_bumps']:.1f} bumps, {ref['mean_periods']:.0f} control periods, "
+            f"{ref['mean_goal']:.0%} to the goal"
+        )
     write_json(out / "summary.json", summary)
     return summary
 

@@ -229,3 +229,34 @@ def test_tcs_tables_time_stability_also_by_formations_alone():
     results["config"]["tcs"] = True
     del curves["probe_goal"]
     assert "stability_formations" not in driver.per_seed_metrics(results)
+
+
+def test_khepera_reference_rule_turns_away_from_the_nearest_wall():
+    from envs.khepera.env import FORWARD, LEFT, RIGHT
+
+    #        IR 0 (left), IR 2 (front), IR 5 (right), then the three light readings
+    obs = np.array(
+        [
+            [0.0, 0.05, 0.0, 0.3, 0.02, 1.0],  # nothing above 0.05: forward
+            [0.4, 0.1, 0.0, 0.0, 0.0, 0.0],  # wall on the left: turn right
+            [0.0, 0.1, 0.4, 0.0, 0.0, 0.0],  # wall on the right: turn left
+            [0.1, 0.6, 0.2, 0.0, 0.0, 0.0],  # wall ahead: turn right
+        ],
+        np.float32,
+    )
+    np.testing.assert_array_equal(khepera.reference_action(obs), [FORWARD, RIGHT, LEFT, RIGHT])
+    assert int(khepera.reference_action(obs[1], ir_threshold=0.5)) == FORWARD
+    with pytest.raises(ValueError, match="--reference"):
+        khepera.main(["--quick", "--reference", "-1"])
+
+
+@pytest.mark.slow
+def test_khepera_reference_reaches_the_goal_and_counts_formations_as_the_learner():
+    """One reference trial (key 0, measured: 1128 periods, 7 bumps, 11 formations). A set ends
+    at each bump and after `timeout` actions, so formations lie between the bumps and
+    1 + bumps + actions / timeout (the actions are at most the periods)."""
+    r = khepera.reference_report(KheperaParams(), 1, timeout=200)
+    (periods,), (bumps,), (formations,) = r["periods"], r["bumps"], r["formations"]
+    assert r["goal"] == [True]
+    # At least the start's [M] and one per bump but a bump on the last step (which forms none).
+    assert bumps <= formations <= 1 + bumps + periods // 200 and formations >= 1
