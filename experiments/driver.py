@@ -147,7 +147,10 @@ def table(summary: dict, names: Sequence[str], paper: dict) -> str:
     header = ["metric", *[f"{n} (ours)" for n in names], *[f"{n} (paper)" for n in names]]
     header += ["p (ours)", "p (paper)"]
     rows = []
+    probes = any(summary["configs"][n].get("probes", True) for n in names)
     for col in COLUMNS:
+        if col.startswith("stability") and not probes:
+            continue  # no probe start (mountain car, Khepera): no time to stability to show
         vals = [column_values(summary["configs"][n], col) for n in names]
         if all(v is None for v in vals):
             continue

@@ -121,7 +121,10 @@ def test_mountain_car_tiny_has_no_probes(tmp_path, capsys):
         assert 0 < r["reference_steps"] < 200 and 1 <= r["steps"] <= 1000
         assert r["goal_share"] == (r["steps"] < 1000)
         assert all(0 <= r[k] <= 1 for k in ("agreement", "no_push_share"))
-    assert "push-with-velocity" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "push-with-velocity" in text
+    assert "\nstability " not in text  # no stability row without probes
+    assert "\nmutation " in text
     assert entry["probes"] is False and entry["env"] == "mountain-car"
     assert entry["config"]["timeout"] == 200
     assert entry["metrics"]["stability"]["n"] == 0  # no probe start, no time to stability
