@@ -195,8 +195,14 @@ def test_khepera_control_period_keeps_the_counts_lengths_in_seconds():
 def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
     out = tmp_path / "kh"
     khepera.main(["--trials", "2", "--N", "40", "--max-steps", "60", "--no-progress",
-                  "--out", str(out)])  # fmt: skip
+                  "--reference", "2", "--out", str(out)])  # fmt: skip
     entry = _summary(out)["configs"]["snn"]
+    # Two reference trials under the run's 60-period cap; the periods count a bump's reverse,
+    # which the last step can carry past the cap (envs.khepera.env).
+    ref = entry["reference"]
+    cap = 60 + KheperaParams().reverse_max_steps
+    assert ref["trials"] == 2 and len(ref["periods"]) == 2 and max(ref["periods"]) <= cap
+    assert ref["timeout"] == 200 and ref["mean_goal"] == np.mean(ref["goal"])
     assert set(entry["switches"]) == {
         f"{p}{k}"
         for p in ("", "exploit_")
