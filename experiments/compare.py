@@ -65,6 +65,13 @@ def probe_columns(optimal: list, goal: list | None) -> dict[str, np.ndarray]:
     return out
 
 
+def formations_column(curves: list[dict], timeout: int) -> np.ndarray:
+    """[S] `driver.formations_stability` of each seed's probe curves, NaN where it never
+    stabilised (the other columns' convention)."""
+    by_formations = driver.formations_stability(curves, timeout)
+    return np.array([np.nan if t is None else float(t) for t in by_formations])
+
+
 def checkpoint_entry(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     """A summary-like entry and the per-seed columns of a run's checkpoint, so far."""
     with open(path, "rb") as f:
@@ -89,10 +96,7 @@ def checkpoint_entry(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
             stability.append(float(t[0]) if found[0] else np.nan)
         columns["stability"] = np.array(stability)
         if blob["config"].tcs and all(k in curves[0] for k in metrics.PROBE_CURVES):
-            by_formations = driver.formations_stability(curves, blob["config"].timeout)
-            columns["stability_formations"] = np.array(
-                [np.nan if t is None else float(t) for t in by_formations]
-            )
+            columns["stability_formations"] = formations_column(curves, blob["config"].timeout)
     for col, stat in driver.METRIC_SOURCE.items():
         columns[col] = np.array([c[stat][-1] if len(c[stat]) else np.nan for c in curves], float)
     for col, curve in driver.FINAL_CURVES.items():
@@ -154,9 +158,8 @@ def load(arg: str) -> dict:
                 # A summary from before the column: the curves give it.
                 rows = curves["probe_opt"].shape[0]
                 per_seed = [{k: curves[k][i] for k in metrics.PROBE_CURVES} for i in range(rows)]
-                by_formations = driver.formations_stability(per_seed, entry["config"]["timeout"])
-                columns["stability_formations"] = np.array(
-                    [np.nan if t is None else float(t) for t in by_formations]
+                columns["stability_formations"] = formations_column(
+                    per_seed, entry["config"]["timeout"]
                 )
     return {"label": arg, "folder": str(folder), "name": name, "entry": entry, "columns": columns}
 

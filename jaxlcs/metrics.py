@@ -93,26 +93,44 @@ PROBE_CRITERIA = ("moves", "formations")
 PROBE_CURVES = ("probe_steps", "probe_opt", "probe_goal", "probe_formations")
 
 
-def optimal_probes(curves: dict, timeout: int, criterion: str = "moves") -> np.ndarray:
-    """[K] bool: which of a TCS seed's probes were optimal, from its probe curves (`probe_steps`,
-    `probe_opt`, `probe_goal`, `probe_formations`), under either reading of SPEC 5.2 [A]:
+def probe_is_optimal(goal, steps, opt, formations, timeout: int | None, criterion="moves"):
+    """Elementwise (scalars or numpy arrays): whether probes count as optimal, SPEC 5.2.
+
+    timeout None (not TCS): reached the goal in exactly n* = `opt` moves. Under TCS, either
+    reading of SPEC 5.2 [A]:
 
     - "moves": reached the goal in exactly n* moves and the fewest [M] formations,
-      ceil(n* / timeout); the run's own `probe_optimal` (`runner.probe_optimal`);
+      ceil(n* / timeout); the run's own `probe_optimal` curve (`runner.probe_optimal`);
     - "formations": reached the goal in the fewest [M] formations, however many moves. The paper
       calls a run stable after 50 probes with "an optimal steps-to-goal value", and under TCS its
       steps-to-goal counts [M] formations (SPEC 4.10)."""
     if criterion not in PROBE_CRITERIA:
         raise ValueError(f"criterion must be one of {PROBE_CRITERIA}, got {criterion!r}")
+    opt = np.asarray(opt, int)
+    optimal = np.asarray(goal, bool)
+    if timeout is not None:
+        optimal = optimal & (np.asarray(formations, int) == tcs.optimal_formations(opt, timeout))
+    elif criterion != "moves":
+        raise ValueError(f"criterion {criterion!r} needs a TCS timeout (formations)")
+    if criterion == "moves":
+        optimal = optimal & (np.asarray(steps, int) == opt)
+    return optimal
+
+
+def optimal_probes(curves: dict, timeout: int, criterion: str = "moves") -> np.ndarray:
+    """[K] bool: which of a TCS seed's probes were optimal, from its probe curves (`probe_steps`,
+    `probe_opt`, `probe_goal`, `probe_formations`), under either reading (`probe_is_optimal`)."""
     missing = [k for k in PROBE_CURVES if k not in curves]
     if missing:
         raise ValueError(f"the curves lack {missing} (a TCS run with probes records them)")
-    opt = np.asarray(curves["probe_opt"], int)
-    fewest = np.asarray(curves["probe_formations"], int) == tcs.optimal_formations(opt, timeout)
-    optimal = np.asarray(curves["probe_goal"], bool) & fewest
-    if criterion == "moves":
-        optimal &= np.asarray(curves["probe_steps"], int) == opt
-    return optimal
+    return probe_is_optimal(
+        curves["probe_goal"],
+        curves["probe_steps"],
+        curves["probe_opt"],
+        curves["probe_formations"],
+        timeout,
+        criterion,
+    )
 
 
 def stabilised_text(n_stable: int, n_seeds: int) -> str:

@@ -97,10 +97,8 @@ class _OutLayout:
 def probe_optimal(config: XCSFConfig, goal: bool, steps: int, opt: int, formations: int) -> bool:
     """Whether a probe counts as optimal (SPEC 5.2): it reached the goal in exactly n* = `opt`
     moves and, under TCS, with the fewest [M] formations, ceil(n* / timeout)."""
-    optimal = bool(goal) and steps == opt
-    if config.tcs:
-        optimal &= formations == int(tcs.optimal_formations(opt, config.timeout))
-    return optimal
+    timeout = config.timeout if config.tcs else None
+    return bool(metrics.probe_is_optimal(goal, steps, opt, formations, timeout))
 
 
 def step_counter_names(config: XCSFConfig) -> list[str]:
