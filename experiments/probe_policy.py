@@ -15,8 +15,9 @@ For each seed of a grid checkpoint (`jaxlcs.runner.Run.save`; a run with probes)
     (the jittered start is off the lattice, so a move into a wall can gain less than a step);
   - formations: exactly n* moves but more [M] formations than ceil(n* / timeout) (TCS only).
   Also the share that reached the goal in the fewest formations however many moves (the
-  `stability_formations` reading, `metrics.optimal_probes`), the moves per probe clipped at a
-  wall and taken away from the goal, and the formations over the fewest.
+  `stability_formations` reading, `metrics.optimal_probes`; TCS runs only, n/a otherwise), the
+  moves per probe clipped at a wall and taken away from the goal, and the formations over the
+  fewest.
 - recorded: the run's own probes (its curves): the optimal share over the last `--probes` and
   the longest optimal streak so far (stability needs 50, SPEC 5.2).
 - with `--follow T`: the run continues on a copy (its explore and exploit trials learn and its GA
@@ -89,7 +90,8 @@ def classify(run: Run, record: dict) -> dict:
         "clipped_moves": clipped,
         "away_moves": away,
         "optimal": optimal,
-        "fewest_formations": goal and formations == fewest,
+        # Without TCS a trial's formations count its moves: the fewest-[M] reading does not apply.
+        "fewest_formations": (goal and formations == fewest) if run.config.tcs else None,
         "cause": cause,
     }
 
@@ -110,7 +112,11 @@ def frozen_summary(probes: list[dict]) -> dict:
     return {
         "probes": n,
         "optimal": sum(p["optimal"] for p in probes) / n,
-        "fewest_formations": sum(p["fewest_formations"] for p in probes) / n,
+        "fewest_formations": (
+            float("nan")
+            if any(p["fewest_formations"] is None for p in probes)
+            else sum(p["fewest_formations"] for p in probes) / n
+        ),
         **{f"cause_{c}": sum(p["cause"] == c for p in probes) / n for c in CAUSES},
         "clipped_moves": float(np.mean([p["clipped_moves"] for p in probes])),
         "away_moves": float(np.mean([p["away_moves"] for p in probes])),
@@ -219,7 +225,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
                 str(r["seed"]),
                 str(r["trials_done"]),
                 f"{f['optimal']:.0%}",
-                f"{f['fewest_formations']:.0%}",
+                f"{f['fewest_formations']:.0%}" if np.isfinite(f["fewest_formations"]) else "n/a",
                 *(f"{f['cause_' + c]:.0%}" for c in CAUSES),
                 f"{f['clipped_moves']:.2f}",
                 f"{f['away_moves']:.2f}",

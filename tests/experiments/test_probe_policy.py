@@ -68,6 +68,12 @@ def test_frozen_summary_shares():
     assert f["optimal"] == pytest.approx(1 / 3) and f["fewest_formations"] == pytest.approx(2 / 3)
     assert f["cause_wall"] == pytest.approx(1 / 3) and f["cause_cap"] == pytest.approx(1 / 3)
     assert f["clipped_moves"] == pytest.approx(1 / 3) and f["extra_formations"] == {0: 3}
+    # Without TCS formations count moves, so the fewest-[M] share is not defined.
+    xcs = types.SimpleNamespace(env_params=GridParams(), config=XCSFConfig(net="mlp", tcs=False))
+    plain = [probe_policy.classify(xcs, _probe(m, formations=28)) for m in moves[:2]]
+    assert [p["fewest_formations"] for p in plain] == [None, None]
+    assert [p["optimal"] for p in plain] == [True, False]
+    assert np.isnan(probe_policy.frozen_summary(plain)["fewest_formations"])
 
 
 @pytest.fixture(scope="module")
