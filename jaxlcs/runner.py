@@ -330,6 +330,10 @@ def _build_play(k: xcsf.Kernels, record, max_steps: int):
     return jax.jit(play)
 
 
+#: Config fields `Run.load` may change on a saved run (they leave every state array's shape).
+REPLAY_FIELDS = ("tcs_membranes", "tcs_reselection", "timeout")
+
+
 class Run:
     """S seeds of one experiment (an environment and an `XCSFConfig`) run together.
 
@@ -722,15 +726,29 @@ class Run:
         os.replace(tmp, path)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> Run:
-        """Rebuild a run saved by `save`; continuing it gives the uninterrupted run's results."""
+    def load(cls, path: str | os.PathLike, config_changes: dict | None = None) -> Run:
+        """Rebuild a run saved by `save`; continuing it gives the uninterrupted run's results.
+
+        `config_changes` replaces fields of the saved config, to replay a trained population
+        under an ablation (e.g. {"tcs_membranes": "reset"}); only `REPLAY_FIELDS`, which leave
+        the state's shapes as saved, may change. Continuing such a run is no longer the saved
+        run's continuation."""
         with open(path, "rb") as f:
             blob = pickle.load(f)
         if blob.get("version") != CHECKPOINT_VERSION:
             raise ValueError(f"checkpoint {path} has version {blob.get('version')!r}")
+        config = blob["config"]
+        if config_changes:
+            bad = sorted(set(config_changes) - set(REPLAY_FIELDS))
+            if bad:
+                raise ValueError(
+                    f"config_changes may set only {', '.join(REPLAY_FIELDS)} (fields that keep "
+                    f"the saved state's shapes), got {', '.join(bad)}"
+                )
+            config = dataclasses.replace(config, **config_changes)
         run = cls(
             blob["env"],
-            blob["config"],
+            config,
             blob["seeds"],
             blob["n_trials"],
             record_every=blob["record_every"],

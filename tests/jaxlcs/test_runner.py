@@ -1,5 +1,6 @@
 """The batched run: reproducibility, batching, checkpoints, compilation, invariants, learning."""
 
+import dataclasses
 import os
 import pickle
 import subprocess
@@ -93,6 +94,28 @@ def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs, old_format):
         assert _curves(resumed, i) == _curves(full, i)
     assert resumed.steps_taken == full.steps_taken
     _assert_trees_equal(jax.device_get(resumed.state), jax.device_get(full.state))
+
+
+def test_load_with_config_changes_replays_the_saved_state_under_an_ablation(tmp_path):
+    cfg = _cfg("snn", tcs=True)
+    run = _run(cfg, [1], 2)
+    run.run(progress=False)
+    path = tmp_path / "run.ckpt"
+    run.save(path)
+    reset = Run.load(path, {"tcs_membranes": "reset", "timeout": 7})
+    assert reset.config == dataclasses.replace(cfg, tcs_membranes="reset", timeout=7)
+    assert Run.load(path).config == cfg
+    _assert_trees_equal(jax.device_get(reset.state), jax.device_get(run.state))
+    # Both replay a greedy trial from the same saved state.
+    assert len(reset.play(_xy_record)) >= 1
+    with pytest.raises(ValueError, match="config_changes may set only .* got N"):
+        Run.load(path, {"N": 10})
+    with pytest.raises(ValueError, match="tcs_membranes"):
+        Run.load(path, {"tcs_membranes": "bogus"})
+
+
+def _xy_record(before, after, out):
+    return before.env_state.pos
 
 
 def test_periodic_checkpoints_print_a_line_without_a_progress_bar(tmp_path, capsys):

@@ -1,0 +1,218 @@
+"""What a Khepera run's greedy policy does near walls: the learnt actions set against the reference
+rule (`experiments.khepera.reference_action`), step by step, on the same readings.
+
+    python -m experiments.khepera_policy results/<run>/snn.final.ckpt --trials 8
+
+For each seed of a Khepera checkpoint (`jaxlcs.runner.Run.save`), `--trials` greedy exploit
+trials (keys 0, 1, ...) are replayed on a copy of the seed's state (`Run.play`; the copy's updates
+are discarded). Every control period is put in one of two kinds by the reading the learner saw:
+
+- near: one of the learner's IR inputs (sensors 0, 2, 5) reads above `--ir` (0.05, a wall within
+  about 9.5 mm): the reference turns away from the side that reads the most;
+- free: no IR input above `--ir`: the reference drives forward.
+
+Per seed it reports the trials' goal share, actions, [M] formations and bumps; the actions'
+shares (forward / left / right) and how often the action changes from one period to the next;
+the share of near periods where the learner turned as the reference would, turned the other way
+or drove on, and the share of free periods it drove forward; and the share of bumps that an IR
+reading above `--ir` announced in the `--warn` periods up to and including the one that bumped
+(a bump no reading announced cannot be avoided from these inputs). The paper describes its robot
+as turning "in response to IR sensors highly activating" with turns "interspersed within a
+majority of forward actions" (Sect. 9).
+
+`--membranes reset` replays the same population with fresh membranes at every evaluation (the
+`tcs_membranes` ablation; `Run.load`'s config_changes), to show what the carried spiking state
+does to the actions. A trial's last row is left out of the action figures: `Run.play`'s state
+after it is the next trial's start. Prints a table and writes the figures as JSON (default:
+<checkpoint>.policy.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from envs.khepera import KheperaParams
+from envs.khepera.env import FORWARD, LEFT, RIGHT
+from experiments import khepera
+from experiments.common import format_table, require_at_least, write_json
+from jaxlcs.config import TCS_MEMBRANES
+from jaxlcs.runner import Run
+
+WARN = 5  # periods (about 2.4 cm at full speed) before a bump that count as its warning
+ACTIONS = {"forward": FORWARD, "left": LEFT, "right": RIGHT}
+
+
+def _policy_record(before, after, out):
+    """One greedy step: the reading the learner saw, the action it took, whether it bumped."""
+    return {
+        "obs": before.obs,
+        "action": after.action,
+        "bump": after.end_set,
+        "formations": out.formations,
+        "goal": out.goal,
+    }
+
+
+def trial_stats(record: dict, ir_threshold: float, warn: int) -> dict:
+    """Counts over one replayed trial (the rows `Run.play` gives for `_policy_record`); sums, so
+    trials pool by adding them (`pooled`)."""
+    if warn < 1:
+        raise ValueError(f"warn must be >= 1, got {warn}")
+    rows = len(record["goal"]) - 1  # the last row's `after` is the next trial's start
+    obs = np.asarray(record["obs"], float)[:rows]
+    action = np.asarray(record["action"], int)[:rows]
+    bump = np.asarray(record["bump"], bool)[:rows]
+    near = obs[:, :3].max(axis=1) > ir_threshold
+    ref = np.asarray(khepera.reference_action(obs, ir_threshold)) if rows else np.zeros(0, int)
+    turn = action != FORWARD
+    warned = [near[max(0, b - warn + 1) : b + 1].any() for b in np.flatnonzero(bump)]
+    return {
+        "trials": 1,
+        "goal": int(bool(record["goal"][-1])),
+        "actions": len(record["goal"]),
+        "formations": int(record["formations"][-1]),
+        "rows": rows,
+        **{name: int((action == a).sum()) for name, a in ACTIONS.items()},
+        "changes": int((action[1:] != action[:-1]).sum()),
+        "near": int(near.sum()),
+        "near_as_reference": int((near & (action == ref)).sum()),
+        "near_other_turn": int((near & turn & (action != ref)).sum()),
+        "near_forward": int((near & ~turn).sum()),
+        "free": int((~near).sum()),
+        "free_forward": int((~near & ~turn).sum()),
+        "bumps": int(bump.sum()),
+        "bumps_warned": int(sum(warned)),
+    }
+
+
+def pooled(stats: list[dict]) -> dict:
+    """Sums over trials (`trial_stats`) and the shares and per-trial means built from them."""
+    total = {k: sum(s[k] for s in stats) for k in stats[0]}
+    n = total["trials"]
+
+    def share(a, b):
+        return total[a] / total[b] if total[b] else float("nan")
+
+    return {
+        **total,
+        "goal_share": total["goal"] / n,
+        "mean_actions": total["actions"] / n,
+        "mean_formations": total["formations"] / n,
+        "mean_bumps": total["bumps"] / n,
+        **{f"{name}_share": share(name, "rows") for name in ACTIONS},
+        "change_rate": total["changes"] / max(total["rows"] - n, 1),
+        "near_share": share("near", "rows"),
+        "near_as_reference_share": share("near_as_reference", "near"),
+        "near_other_turn_share": share("near_other_turn", "near"),
+        "near_forward_share": share("near_forward", "near"),
+        "free_forward_share": share("free_forward", "free"),
+        "bumps_warned_share": share("bumps_warned", "bumps"),
+    }
+
+
+def replay(run: Run, seed_index: int, n_trials: int, ir_threshold: float, warn: int) -> dict:
+    """`pooled` stats of n_trials greedy trials (keys 0, 1, ...) on the seed's frozen state."""
+    return pooled(
+        [
+            trial_stats(run.play(_policy_record, seed_index, k), ir_threshold, warn)
+            for k in range(n_trials)
+        ]
+    )
+
+
+def check_run(run: Run, path) -> None:
+    if not isinstance(run.env_params, KheperaParams):
+        raise ValueError(f"{path}: khepera_policy needs a Khepera run, got env {run.env_name!r}")
+
+
+def _pct(v: float) -> str:
+    return "n/a" if not np.isfinite(v) else f"{v:.0%}"
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("checkpoint", type=Path, help="a Khepera Run checkpoint (.ckpt)")
+    ap.add_argument("--trials", type=int, default=8, help="greedy trials replayed per seed")
+    ap.add_argument(
+        "--ir", type=float, default=khepera.REFERENCE_IR, help="IR reading that counts as near"
+    )
+    ap.add_argument("--warn", type=int, default=WARN, help="periods before a bump that warn of it")
+    ap.add_argument(
+        "--reference",
+        action="store_true",
+        help="also run the reference rule for --trials fresh starts (its own trials)",
+    )
+    ap.add_argument(
+        "--membranes",
+        choices=TCS_MEMBRANES,
+        help="replay with the membranes carried through the trial (persist, SPEC 2.7) or fresh "
+        "at every evaluation (reset, an ablation); default: the run's own config",
+    )
+    ap.add_argument("--out", type=Path, help="JSON report (default: <checkpoint>.policy.json)")
+    args = ap.parse_args(argv)
+    require_at_least("--trials", args.trials, 1)
+    require_at_least("--warn", args.warn, 1)
+    if not 0 < args.ir < 1:
+        raise ValueError(f"--ir must be in (0, 1) (IR inputs are scaled to [0, 1]), got {args.ir}")
+    if not args.checkpoint.is_file():
+        raise ValueError(f"checkpoint {args.checkpoint} does not exist")
+    changes = {"tcs_membranes": args.membranes} if args.membranes else None
+    run = Run.load(args.checkpoint, changes)
+    check_run(run, args.checkpoint)
+    report = [
+        {
+            "seed": int(seed),
+            "trials_done": int(run.trials_done[si]),
+            **replay(run, si, args.trials, args.ir, args.warn),
+        }
+        for si, seed in enumerate(run.seeds)
+    ]
+    print(
+        f"{args.checkpoint}: {run.env_name}, {run.config.net}, tcs={run.config.tcs}, "
+        f"membranes {run.config.tcs_membranes}"
+    )
+    header = ["seed", "trials", "goal", "actions", "[M]", "bumps", "F/L/R", "changes"]
+    header += ["near", "near: as ref / other turn / on", "free: on", "bumps warned"]
+    rows = [
+        [
+            str(r["seed"]),
+            str(r["trials_done"]),
+            _pct(r["goal_share"]),
+            f"{r['mean_actions']:.0f}",
+            f"{r['mean_formations']:.1f}",
+            f"{r['mean_bumps']:.1f}",
+            "/".join(_pct(r[f"{a}_share"]) for a in ACTIONS),
+            _pct(r["change_rate"]),
+            _pct(r["near_share"]),
+            " / ".join(
+                _pct(r[f"near_{k}_share"]) for k in ("as_reference", "other_turn", "forward")
+            ),
+            _pct(r["free_forward_share"]),
+            _pct(r["bumps_warned_share"]),
+        ]
+        for r in report
+    ]
+    print(f"greedy policy over {args.trials} replayed trials per seed (near: IR > {args.ir}):")
+    print(format_table(header, rows))
+    out = {"checkpoint": str(args.checkpoint), "trials": args.trials, "ir": args.ir}
+    out.update(warn=args.warn, membranes=run.config.tcs_membranes, seeds=report)
+    if args.reference:
+        ref = khepera.reference_report(run.env_params, args.trials, run.config.timeout, args.ir)
+        print(
+            f"reference rule over {args.trials} fresh starts: goal {ref['mean_goal']:.0%}, "
+            f"{ref['mean_periods']:.0f} periods, {ref['mean_formations']:.1f} [M], "
+            f"{ref['mean_bumps']:.1f} bumps"
+        )
+        out["reference"] = ref
+    path = args.out or args.checkpoint.with_suffix(".policy.json")
+    write_json(path, out)
+    print(f"report: {path}")
+    return report
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

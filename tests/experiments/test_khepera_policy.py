@@ -1,0 +1,110 @@
+"""The Khepera policy diagnostic: counts on a hand-built trial (expected values worked out by hand
+from the rows), refusals, and (slow) a replay of a tiny run checked against its trajectory."""
+
+import json
+import types
+
+import numpy as np
+import pytest
+
+from envs.gridworld import GridParams
+from envs.khepera.env import FORWARD, LEFT, RIGHT
+from experiments import khepera, khepera_policy
+from jaxlcs.runner import Run
+
+F, L, R = FORWARD, LEFT, RIGHT
+
+
+def _trial():
+    """Seven rows as `Run.play` gives them for `_policy_record`; the last is the next trial's."""
+    z = [0.0] * 6
+    obs = np.array(
+        [
+            z,  # free
+            [0.0, 0.0, 0.3, 0, 0, 0],  # right-hand IR 5 the most: the reference turns left
+            [0.2, 0.0, 0.0, 0, 0, 0],  # left-hand IR 0: the reference turns right
+            [0.0, 0.1, 0.0, 0, 0, 0],  # front IR 2: the reference turns right
+            z,
+            z,
+            z,
+        ],
+        np.float32,
+    )
+    return {
+        "obs": obs,
+        "action": np.array([F, L, L, F, R, F, R]),
+        "bump": np.array([0, 0, 0, 1, 0, 1, 1], bool),
+        "formations": np.array([1, 1, 1, 1, 2, 2, 3]),
+        "goal": np.array([0, 0, 0, 0, 0, 0, 1], bool),
+    }
+
+
+def test_trial_stats_count_what_the_learner_did_against_the_reference():
+    s = khepera_policy.trial_stats(_trial(), ir_threshold=0.05, warn=2)
+    # Six rows count (the seventh is the next trial's start): actions F L L F R F.
+    assert (s["rows"], s["actions"], s["goal"], s["formations"]) == (6, 7, 1, 3)
+    assert (s["forward"], s["left"], s["right"]) == (3, 2, 1)
+    assert s["changes"] == 4  # F>L, L>F, F>R, R>F
+    # Near rows 1-3: left as the reference, left where it turns right, forward where it turns.
+    assert (s["near"], s["near_as_reference"], s["near_other_turn"], s["near_forward"]) == (
+        3, 1, 1, 1)  # fmt: skip
+    assert (s["free"], s["free_forward"]) == (3, 2)
+    # Bumps at rows 3 (IR near at row 3) and 5 (rows 4-5 free); row 6's is not counted.
+    assert (s["bumps"], s["bumps_warned"]) == (2, 1)
+    assert khepera_policy.trial_stats(_trial(), 0.05, warn=3)["bumps_warned"] == 2
+    # A higher threshold leaves only row 1 near.
+    high = khepera_policy.trial_stats(_trial(), 0.25, warn=2)
+    assert (high["near"], high["near_as_reference"], high["free_forward"]) == (1, 1, 3)
+
+
+def test_pooled_sums_trials_and_builds_shares():
+    one = khepera_policy.trial_stats(_trial(), 0.05, 2)
+    p = khepera_policy.pooled([one, one])
+    assert p["trials"] == 2 and p["rows"] == 12 and p["goal_share"] == 1.0
+    assert p["mean_actions"] == 7 and p["mean_formations"] == 3 and p["mean_bumps"] == 2
+    assert p["forward_share"] == pytest.approx(0.5) and p["left_share"] == pytest.approx(1 / 3)
+    assert p["change_rate"] == pytest.approx(8 / 10)  # 5 consecutive pairs per trial
+    assert p["near_as_reference_share"] == pytest.approx(1 / 3)
+    assert p["free_forward_share"] == pytest.approx(2 / 3)
+    assert p["bumps_warned_share"] == pytest.approx(0.5)
+    free = _trial()
+    free["obs"][:] = 0.0
+    assert np.isnan(khepera_policy.pooled([khepera_policy.trial_stats(free, 0.05, 2)])[
+        "near_as_reference_share"])  # fmt: skip
+
+
+def test_refuses_other_envs_and_bad_flags(tmp_path):
+    grid = types.SimpleNamespace(env_params=GridParams(), env_name="gridworld")
+    with pytest.raises(ValueError, match="Khepera run"):
+        khepera_policy.check_run(grid, "x.ckpt")
+    with pytest.raises(ValueError, match="--trials"):
+        khepera_policy.main(["x.ckpt", "--trials", "0"])
+    with pytest.raises(ValueError, match="--ir"):
+        khepera_policy.main(["x.ckpt", "--ir", "1.5"])
+    with pytest.raises(ValueError, match="--warn"):
+        khepera_policy.main(["x.ckpt", "--warn", "0"])
+    with pytest.raises(ValueError, match="does not exist"):
+        khepera_policy.main([str(tmp_path / "none.ckpt")])
+    with pytest.raises(ValueError, match="warn"):
+        khepera_policy.trial_stats(_trial(), 0.05, 0)
+
+
+@pytest.mark.slow
+def test_replay_of_a_tiny_run_matches_its_greedy_trajectory(tmp_path):
+    out = tmp_path / "kh"
+    khepera.main(["--trials", "2", "--N", "40", "--max-steps", "60", "--no-progress",
+                  "--out", str(out)])  # fmt: skip
+    ckpt = out / "snn.final.ckpt"
+    report = khepera_policy.main([str(ckpt), "--trials", "2", "--out", str(tmp_path / "p.json")])
+    (fresh,) = khepera_policy.main([str(ckpt), "--trials", "1", "--membranes", "reset",
+                                    "--out", str(tmp_path / "r.json")])  # fmt: skip
+    assert json.loads((tmp_path / "r.json").read_text())["membranes"] == "reset"
+    assert fresh["trials"] == 1
+    (r,) = report
+    run = Run.load(ckpt)
+    lengths = [len(khepera.greedy_trajectory(run, 0, k)) for k in range(2)]
+    assert r["actions"] == sum(lengths) and r["rows"] == sum(lengths) - 2
+    assert r["forward"] + r["left"] + r["right"] == r["rows"] == r["near"] + r["free"]
+    assert r["near_as_reference"] + r["near_other_turn"] + r["near_forward"] == r["near"]
+    assert 0 <= r["bumps_warned"] <= r["bumps"]
+    assert json.loads((tmp_path / "p.json").read_text())["seeds"][0]["rows"] == r["rows"]
