@@ -20,6 +20,9 @@ Besides `experiments.driver`'s results, the summary records how the action chang
 set dropped because members stopped matching: [C] empty, or the roulette picked [D]); the paper
 reports 68% recomputed. `<out>/trajectory.png` draws one greedy trial of each of the first four
 seeds' final populations (`trajectory_steps` in the summary: their lengths, seed by seed).
+The readings and ablations of `experiments.common.READINGS` are options here too (e.g.
+`--membranes reset`: fresh membranes at every evaluation; `both` runs each option side by side,
+the others' configurations named by suffix, e.g. snn-memreset with trajectory-snn-memreset.png).
 `--reference K` also runs a hand-written reactive rule for K trials (`reference_action`: forward,
 turning away from the side whose IR reads above 0.05) as a yardstick for the learnt formations.
 """
@@ -37,7 +40,14 @@ import envs
 from envs.khepera import CONTROL_PERIOD, KheperaParams, plot_arena
 from envs.khepera.env import FORWARD, LEFT, RIGHT
 from experiments import driver
-from experiments.common import add_phi_option, experiment_parser, require_at_least, write_json
+from experiments.common import (
+    add_phi_option,
+    add_reading_options,
+    experiment_parser,
+    reading_variants,
+    require_at_least,
+    write_json,
+)
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
 
@@ -66,8 +76,10 @@ PAPER = {"recomputed_share": {"snn": 0.68}}
 TIMEOUT = 200  # control periods of 64 ms, our reading [A] (the module docstring)
 
 
-def make_config(n: int, max_hidden: int, timeout: int = TIMEOUT) -> XCSFConfig:
-    return XCSFConfig(
+def make_config(n: int, max_hidden: int, timeout: int = TIMEOUT, **overrides) -> XCSFConfig:
+    """The paper's Khepera learner (SPEC 5.5); `overrides` are the readings' and ablations'
+    (`experiments.common.READINGS`)."""
+    settings = dict(
         net="snn",
         N=n,
         max_hidden=max_hidden,
@@ -79,6 +91,7 @@ def make_config(n: int, max_hidden: int, timeout: int = TIMEOUT) -> XCSFConfig:
         rho=0.005,
         timeout=timeout,
     )
+    return XCSFConfig(**{**settings, **overrides})
 
 
 def switch_shares(counters: dict) -> dict:
@@ -192,6 +205,12 @@ def report_extras(config_name: str, entry: dict) -> None:
         )
 
 
+def trajectory_file(config_name: str) -> str:
+    """The greedy-trajectory picture of a configuration: trajectory.png for the paper's ("snn"),
+    trajectory-<name>.png for a reading's or ablation's."""
+    return "trajectory.png" if config_name == "snn" else f"trajectory-{config_name}.png"
+
+
 def periods_for(seconds: float, control_period: float) -> int:
     """The whole number of control periods (at least 1) nearest a duration in seconds."""
     return max(1, round(seconds / control_period))
@@ -214,6 +233,7 @@ def parser():
         help=f"TCS timeout, control periods (default {TIMEOUT} at {CONTROL_PERIOD:g} s)",
     )
     ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
+    add_reading_options(ap, tcs=True)
     add_phi_option(ap)
     ap.add_argument(
         "--reference",
@@ -242,7 +262,10 @@ def make_specs(args) -> list[driver.Spec]:
     )
     timeout = periods_for(TIMEOUT * CONTROL_PERIOD, cp) if args.timeout is None else args.timeout
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
-    return [driver.Spec("snn", ENV, make_config(n, h, timeout), params)]
+    return [
+        driver.Spec("snn" + suffix, ENV, make_config(n, h, timeout, **kw), params)
+        for suffix, kw in reading_variants(args, "snn")
+    ]
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -250,30 +273,36 @@ def main(argv: list[str] | None = None) -> dict:
     require_at_least("--reference", args.reference, 0)  # before the run, not after it
     name, _ = driver.profile_of(args, PROFILES)
     specs = make_specs(args)
-    summary = driver.run_profile("khepera", args, PROFILES, specs, ["snn"], PAPER)
+    names = [s.name for s in specs]
+    summary = driver.run_profile("khepera", args, PROFILES, specs, names, PAPER)
     out = driver.results_folder("khepera", args, name)
-    entry = summary["configs"]["snn"]
-    entry["switches"] = switch_shares(entry["counters"])
-    report_extras("snn", entry)
-    final_ckpt = out / "snn.final.ckpt"
-    if final_ckpt.exists():
-        run = Run.load(final_ckpt)
-        seeds = range(min(TRAJECTORY_SEEDS, len(run.seeds)))
-        paths = [greedy_trajectory(run, i) for i in seeds]
-        labels = [f"seed {run.seeds[i]}" for i in seeds]
-        plot_arena(paths, path=out / "trajectory.png", params=specs[0].env_params, labels=labels)
-        entry["trajectory_steps"] = [len(xy) for xy in paths]
-        lengths = ", ".join(f"{k} {len(xy)}" for k, xy in zip(labels, paths, strict=True))
-        print(f"greedy trajectories, control periods: {lengths}; picture: {out / 'trajectory.png'}")
+    ref = None
     if args.reference:
         ref = reference_report(specs[0].env_params, args.reference, specs[0].config.timeout)
-        entry["reference"] = ref
         print(
             f"reference policy (forward, turn away from IR > {ref['ir_threshold']:g}), "
             f"{ref['trials']} trials: {ref['mean_formations']:.1f} [M] formations, "
             f"{ref['mean_bumps']:.1f} bumps, {ref['mean_periods']:.0f} control periods, "
             f"{ref['mean_goal']:.0%} to the goal"
         )
+    for config_name in names:
+        entry = summary["configs"][config_name]
+        entry["switches"] = switch_shares(entry["counters"])
+        report_extras(config_name, entry)
+        if ref is not None:  # the same env and timeout for every configuration
+            entry["reference"] = ref
+        final_ckpt = out / f"{config_name}.final.ckpt"
+        if final_ckpt.exists():
+            run = Run.load(final_ckpt)
+            seeds = range(min(TRAJECTORY_SEEDS, len(run.seeds)))
+            paths = [greedy_trajectory(run, i) for i in seeds]
+            labels = [f"seed {run.seeds[i]}" for i in seeds]
+            picture = out / trajectory_file(config_name)
+            plot_arena(paths, path=picture, params=specs[0].env_params, labels=labels)
+            entry["trajectory_steps"] = [len(xy) for xy in paths]
+            lengths = ", ".join(f"{k} {len(xy)}" for k, xy in zip(labels, paths, strict=True))
+            print(f"{config_name}: greedy trajectories, control periods: {lengths}; picture: "
+                  f"{picture}")  # fmt: skip
     write_json(out / "summary.json", summary)
     return summary
 

@@ -1,6 +1,7 @@
 """The TCS experiment scripts end to end on tiny profiles: configs, files, table, skip, resume."""
 
 import argparse
+import dataclasses
 import json
 
 import numpy as np
@@ -189,6 +190,21 @@ def test_khepera_control_period_keeps_the_counts_lengths_in_seconds():
         khepera.make_specs(ap.parse_args(["--control-period", "-0.064"]))
     with pytest.raises(ValueError, match="timeout"):
         khepera.make_specs(ap.parse_args(["--timeout", "0"]))
+
+
+def test_khepera_takes_the_tcs_ablations_side_by_side():
+    ap = khepera.parser()
+    specs = khepera.make_specs(ap.parse_args(["--paper", "--membranes", "both"]))
+    assert [s.name for s in specs] == ["snn", "snn-memreset"]
+    assert specs[0].config == khepera.make_config(3000, 16)
+    assert specs[1].config == dataclasses.replace(specs[0].config, tcs_membranes="reset")
+    assert specs[0].env_params == specs[1].env_params
+    assert [khepera.trajectory_file(s.name) for s in specs] == [
+        "trajectory.png",
+        "trajectory-snn-memreset.png",
+    ]
+    with pytest.raises(SystemExit):  # argparse refuses an unknown choice
+        ap.parse_args(["--membranes", "sometimes"])
 
 
 @pytest.mark.slow
