@@ -133,6 +133,71 @@ def _pct(v: float) -> str:
     return "n/a" if not np.isfinite(v) else f"{v:.0%}"
 
 
+def policy_report(
+    checkpoint, trials: int = 8, ir: float = khepera.REFERENCE_IR, warn: int = WARN, membranes=None
+) -> dict:
+    """Every seed's `replay` of a Khepera checkpoint (membranes as the run had them, or
+    `membranes` "persist" / "reset"), with the settings: what `main` prints and saves."""
+    require_at_least("trials", trials, 1)
+    require_at_least("warn", warn, 1)
+    if not 0 < ir < 1:
+        raise ValueError(f"ir must be in (0, 1) (IR inputs are scaled to [0, 1]), got {ir}")
+    if not Path(checkpoint).is_file():
+        raise ValueError(f"checkpoint {checkpoint} does not exist")
+    run = Run.load(checkpoint, {"tcs_membranes": membranes} if membranes else None)
+    check_run(run, checkpoint)
+    seeds = [
+        {
+            "seed": int(seed),
+            "trials_done": int(run.trials_done[si]),
+            **replay(run, si, trials, ir, warn),
+        }
+        for si, seed in enumerate(run.seeds)
+    ]
+    return {
+        "checkpoint": str(checkpoint),
+        "env": run.env_name,
+        "net": run.config.net,
+        "tcs": run.config.tcs,
+        "timeout": run.config.timeout,
+        "trials": trials,
+        "ir": ir,
+        "warn": warn,
+        "membranes": run.config.tcs_membranes,
+        "seeds": seeds,
+    }
+
+
+def format_report(out: dict) -> str:
+    """`policy_report` as text: a heading and one row per seed."""
+    header = ["seed", "trials", "goal", "actions", "[M]", "bumps", "F/L/R", "changes"]
+    header += ["near", "near: as ref / other turn / on", "free: on", "bumps warned"]
+    rows = [
+        [
+            str(r["seed"]),
+            str(r["trials_done"]),
+            _pct(r["goal_share"]),
+            f"{r['mean_actions']:.0f}",
+            f"{r['mean_formations']:.1f}",
+            f"{r['mean_bumps']:.1f}",
+            "/".join(_pct(r[f"{a}_share"]) for a in ACTIONS),
+            _pct(r["change_rate"]),
+            _pct(r["near_share"]),
+            " / ".join(
+                _pct(r[f"near_{k}_share"]) for k in ("as_reference", "other_turn", "forward")
+            ),
+            _pct(r["free_forward_share"]),
+            _pct(r["bumps_warned_share"]),
+        ]
+        for r in out["seeds"]
+    ]
+    return (
+        f"{out['checkpoint']}: {out['env']}, {out['net']}, tcs={out['tcs']}, membranes "
+        f"{out['membranes']}\ngreedy policy over {out['trials']} replayed trials per seed (near: "
+        f"IR > {out['ir']}):\n{format_table(header, rows)}"
+    )
+
+
 def main(argv: list[str] | None = None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("checkpoint", type=Path, help="a Khepera Run checkpoint (.ckpt)")
@@ -154,54 +219,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
     )
     ap.add_argument("--out", type=Path, help="JSON report (default: <checkpoint>.policy.json)")
     args = ap.parse_args(argv)
-    require_at_least("--trials", args.trials, 1)
+    require_at_least("--trials", args.trials, 1)  # the flags' names; policy_report checks again
     require_at_least("--warn", args.warn, 1)
     if not 0 < args.ir < 1:
         raise ValueError(f"--ir must be in (0, 1) (IR inputs are scaled to [0, 1]), got {args.ir}")
-    if not args.checkpoint.is_file():
-        raise ValueError(f"checkpoint {args.checkpoint} does not exist")
-    changes = {"tcs_membranes": args.membranes} if args.membranes else None
-    run = Run.load(args.checkpoint, changes)
-    check_run(run, args.checkpoint)
-    report = [
-        {
-            "seed": int(seed),
-            "trials_done": int(run.trials_done[si]),
-            **replay(run, si, args.trials, args.ir, args.warn),
-        }
-        for si, seed in enumerate(run.seeds)
-    ]
-    print(
-        f"{args.checkpoint}: {run.env_name}, {run.config.net}, tcs={run.config.tcs}, "
-        f"membranes {run.config.tcs_membranes}"
-    )
-    header = ["seed", "trials", "goal", "actions", "[M]", "bumps", "F/L/R", "changes"]
-    header += ["near", "near: as ref / other turn / on", "free: on", "bumps warned"]
-    rows = [
-        [
-            str(r["seed"]),
-            str(r["trials_done"]),
-            _pct(r["goal_share"]),
-            f"{r['mean_actions']:.0f}",
-            f"{r['mean_formations']:.1f}",
-            f"{r['mean_bumps']:.1f}",
-            "/".join(_pct(r[f"{a}_share"]) for a in ACTIONS),
-            _pct(r["change_rate"]),
-            _pct(r["near_share"]),
-            " / ".join(
-                _pct(r[f"near_{k}_share"]) for k in ("as_reference", "other_turn", "forward")
-            ),
-            _pct(r["free_forward_share"]),
-            _pct(r["bumps_warned_share"]),
-        ]
-        for r in report
-    ]
-    print(f"greedy policy over {args.trials} replayed trials per seed (near: IR > {args.ir}):")
-    print(format_table(header, rows))
-    out = {"checkpoint": str(args.checkpoint), "trials": args.trials, "ir": args.ir}
-    out.update(warn=args.warn, membranes=run.config.tcs_membranes, seeds=report)
+    out = policy_report(args.checkpoint, args.trials, args.ir, args.warn, args.membranes)
+    print(format_report(out))
     if args.reference:
-        ref = khepera.reference_report(run.env_params, args.trials, run.config.timeout, args.ir)
+        params = Run.load(args.checkpoint).env_params
+        ref = khepera.reference_report(params, args.trials, out["timeout"], args.ir)
         print(
             f"reference rule over {args.trials} fresh starts: goal {ref['mean_goal']:.0%}, "
             f"{ref['mean_periods']:.0f} periods, {ref['mean_formations']:.1f} [M], "
@@ -211,7 +237,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     path = args.out or args.checkpoint.with_suffix(".policy.json")
     write_json(path, out)
     print(f"report: {path}")
-    return report
+    return out["seeds"]
 
 
 if __name__ == "__main__":

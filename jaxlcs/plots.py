@@ -478,11 +478,11 @@ def load_population(path: str | Path, seed_index: int = 0) -> Inspect:
     )
 
 
-def find_population(exp: Experiment, config: str, checkpoint=None, seed_index: int = 0):
-    """The population to look inside: `checkpoint` if given, else `<folder>/<config>.ckpt` (a run
-    still going or interrupted) or `<config>.final.ckpt`, else (a folder `experiments.merge`
-    wrote) the final checkpoint of the first of its parts that has one; `seed_index` counts
-    within that checkpoint's seeds. Returns None, saying why, if none."""
+def population_path(exp: Experiment, config: str, checkpoint=None) -> Path | None:
+    """The checkpoint to look inside: `checkpoint` if given, else `<folder>/<config>.final.ckpt`,
+    `<folder>/<config>.ckpt` (a run still going or interrupted), else (a folder
+    `experiments.merge` wrote) the final checkpoint of the first of its parts that has one.
+    Returns None, saying why, if none exists."""
     if checkpoint:
         candidates = [checkpoint]
     else:
@@ -494,13 +494,20 @@ def find_population(exp: Experiment, config: str, checkpoint=None, seed_index: i
         ]
     for c in candidates:
         if resolve(c).exists():
-            return load_population(c, seed_index)
+            return resolve(c)
     print(
         f"No population checkpoint for {config!r} in {exp.folder} (tried "
         f"{', '.join(str(c) for c in candidates)}). Finished runs keep only summaries and curves; "
         "set CHECKPOINT to a Run checkpoint to look inside a population."
     )
     return None
+
+
+def find_population(exp: Experiment, config: str, checkpoint=None, seed_index: int = 0):
+    """The population of `population_path`'s checkpoint (`load_population`); `seed_index` counts
+    within that checkpoint's seeds. None, saying why, if there is no checkpoint."""
+    path = population_path(exp, config, checkpoint)
+    return None if path is None else load_population(path, seed_index)
 
 
 def _n_actions(env_name: str) -> int:

@@ -117,11 +117,11 @@ def write_qlearning_format(folder: Path) -> None:
     write_json(folder / "summary.json", summary)
 
 
-def write_checkpoint(path: Path, env: str) -> None:
+def write_checkpoint(path: Path, env: str, env_params=None, **config) -> None:
     """A Run checkpoint whose population is random networks in every slot (as covering makes
     them), so the notebooks can look inside one without a training run."""
-    config = XCSFConfig(net="snn", N=16, max_hidden=3)
-    run = Run(env, config, seeds=[0], n_trials=2)
+    config = XCSFConfig(**{"net": "snn", "N": 16, "max_hidden": 3, **config})
+    run = Run(env, config, seeds=[0], n_trials=2, env_params=env_params)
     pop = run.state.pop
 
     @jax.jit
@@ -241,3 +241,23 @@ def test_grid_nxcsf_notebook_on_a_tiny_real_run(tmp_path):
     nb = execute("grid_nxcsf", RESULTS=str(out))
     # The four-panel figure of each net, then policy map, action set and spike raster of "snn".
     assert len(outputs(nb, "image/png")) == 5
+
+
+def stream_text(nb) -> str:
+    return "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+
+
+@pytest.mark.slow
+def test_khepera_notebook_replays_the_policy_against_the_reference(tmp_path, kernel):
+    from envs.khepera import KheperaParams
+
+    folder = make_results(tmp_path, "khepera")
+    ckpt = tmp_path / "kh.ckpt"
+    write_checkpoint(ckpt, "khepera", KheperaParams(max_steps=15), tcs=True, timeout=200)
+    nb = execute("khepera", kernel, RESULTS=str(folder), CHECKPOINT=str(ckpt), POLICY_TRIALS=1)
+    text = stream_text(nb)
+    assert text.count("greedy policy over 1 replayed trials per seed") == 2
+    assert "membranes persist" in text and "membranes reset" in text
+    # Without POLICY_TRIALS the cell says how to ask for the replay.
+    nb = execute("khepera", kernel, RESULTS=str(folder), CHECKPOINT=str(ckpt))
+    assert "POLICY_TRIALS = 0" in stream_text(nb)
