@@ -142,3 +142,24 @@ def test_bad_arguments_raise(tmp_path, ckpt):
     run.save(tmp_path / "noprobes.ckpt")
     with pytest.raises(ValueError, match="probes"):
         probe_policy.main([str(tmp_path / "noprobes.ckpt")])
+
+
+def test_follow_extends_a_finished_run_past_its_end(ckpt):
+    run = Run.load(ckpt)
+    assert (run.trials_done >= run.total_trials).all()  # the fixture's run is finished
+    done = run.trials_done.copy()
+    shares = probe_policy.follow(run, 7, 1)
+    assert [len(s) for s in shares] == [7, 7]
+    assert (run.trials_done >= done + 7).all()
+    # The schedule goes on as in a longer run: every ended trial lands in one of the curves, and
+    # probes keep following exploit trials.
+    kinds = ("explore_steps", "exploit_steps", "probe_steps")
+    for before, after, n0, n1 in zip(
+        Run.load(ckpt).curves, run.curves, done, run.trials_done, strict=True
+    ):
+        grown = [len(after[k]) - len(before[k]) for k in kinds]
+        assert sum(grown) == n1 - n0 and min(grown) >= 2
+        assert len(after["probe_steps"]) in (
+            len(after["exploit_steps"]) - 1,
+            len(after["exploit_steps"]),
+        )
