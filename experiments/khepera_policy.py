@@ -134,10 +134,17 @@ def _pct(v: float) -> str:
 
 
 def policy_report(
-    checkpoint, trials: int = 8, ir: float = khepera.REFERENCE_IR, warn: int = WARN, membranes=None
+    checkpoint,
+    trials: int = 8,
+    ir: float = khepera.REFERENCE_IR,
+    warn: int = WARN,
+    membranes=None,
+    reference: bool = False,
 ) -> dict:
     """Every seed's `replay` of a Khepera checkpoint (membranes as the run had them, or
-    `membranes` "persist" / "reset"), with the settings: what `main` prints and saves."""
+    `membranes` "persist" / "reset"), with the settings: what `main` prints and saves. With
+    `reference`, also the reference rule over `trials` fresh starts in the run's arena and
+    timeout (`khepera.reference_report`)."""
     require_at_least("trials", trials, 1)
     require_at_least("warn", warn, 1)
     if not 0 < ir < 1:
@@ -154,7 +161,7 @@ def policy_report(
         }
         for si, seed in enumerate(run.seeds)
     ]
-    return {
+    out = {
         "checkpoint": str(checkpoint),
         "env": run.env_name,
         "net": run.config.net,
@@ -166,6 +173,9 @@ def policy_report(
         "membranes": run.config.tcs_membranes,
         "seeds": seeds,
     }
+    if reference:
+        out["reference"] = khepera.reference_report(run.env_params, trials, run.config.timeout, ir)
+    return out
 
 
 def format_report(out: dict) -> str:
@@ -191,11 +201,19 @@ def format_report(out: dict) -> str:
         ]
         for r in out["seeds"]
     ]
-    return (
+    text = (
         f"{out['checkpoint']}: {out['env']}, {out['net']}, tcs={out['tcs']}, membranes "
         f"{out['membranes']}\ngreedy policy over {out['trials']} replayed trials per seed (near: "
         f"IR > {out['ir']}):\n{format_table(header, rows)}"
     )
+    if "reference" in out:
+        ref = out["reference"]
+        text += (
+            f"\nreference rule over {ref['trials']} fresh starts: goal {ref['mean_goal']:.0%}, "
+            f"{ref['mean_periods']:.0f} periods, {ref['mean_formations']:.1f} [M], "
+            f"{ref['mean_bumps']:.1f} bumps"
+        )
+    return text
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
@@ -223,17 +241,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
     require_at_least("--warn", args.warn, 1)
     if not 0 < args.ir < 1:
         raise ValueError(f"--ir must be in (0, 1) (IR inputs are scaled to [0, 1]), got {args.ir}")
-    out = policy_report(args.checkpoint, args.trials, args.ir, args.warn, args.membranes)
+    out = policy_report(
+        args.checkpoint, args.trials, args.ir, args.warn, args.membranes, args.reference
+    )
     print(format_report(out))
-    if args.reference:
-        params = Run.load(args.checkpoint).env_params
-        ref = khepera.reference_report(params, args.trials, out["timeout"], args.ir)
-        print(
-            f"reference rule over {args.trials} fresh starts: goal {ref['mean_goal']:.0%}, "
-            f"{ref['mean_periods']:.0f} periods, {ref['mean_formations']:.1f} [M], "
-            f"{ref['mean_bumps']:.1f} bumps"
-        )
-        out["reference"] = ref
     path = args.out or args.checkpoint.with_suffix(".policy.json")
     write_json(path, out)
     print(f"report: {path}")

@@ -95,7 +95,9 @@ def test_replay_of_a_tiny_run_matches_its_greedy_trajectory(tmp_path):
     khepera.main(["--trials", "2", "--N", "40", "--max-steps", "60", "--no-progress",
                   "--out", str(out)])  # fmt: skip
     ckpt = out / "snn.final.ckpt"
-    report = khepera_policy.main([str(ckpt), "--trials", "2", "--out", str(tmp_path / "p.json")])
+    report = khepera_policy.main(
+        [str(ckpt), "--trials", "2", "--reference", "--out", str(tmp_path / "p.json")]
+    )
     (fresh,) = khepera_policy.main([str(ckpt), "--trials", "1", "--membranes", "reset",
                                     "--out", str(tmp_path / "r.json")])  # fmt: skip
     assert json.loads((tmp_path / "r.json").read_text())["membranes"] == "reset"
@@ -107,4 +109,9 @@ def test_replay_of_a_tiny_run_matches_its_greedy_trajectory(tmp_path):
     assert r["forward"] + r["left"] + r["right"] == r["rows"] == r["near"] + r["free"]
     assert r["near_as_reference"] + r["near_other_turn"] + r["near_forward"] == r["near"]
     assert 0 <= r["bumps_warned"] <= r["bumps"]
-    assert json.loads((tmp_path / "p.json").read_text())["seeds"][0]["rows"] == r["rows"]
+    saved = json.loads((tmp_path / "p.json").read_text())
+    assert saved["seeds"][0]["rows"] == r["rows"]
+    # The rule in the run's own arena: its 60-period cap (plus a bump's reverse) and timeout.
+    ref = saved["reference"]
+    assert ref["trials"] == 2 and ref["timeout"] == run.config.timeout
+    assert max(ref["periods"]) <= 60 + run.env_params.reverse_max_steps
