@@ -65,10 +65,12 @@ def probe_columns(optimal: list, goal: list | None) -> dict[str, np.ndarray]:
     return out
 
 
-def formations_column(curves: list[dict], timeout: int) -> np.ndarray:
+def formations_column(curves: list[dict], timeout: int, tcs: bool) -> np.ndarray | None:
     """[S] `driver.formations_stability` of each seed's probe curves, NaN where it never
-    stabilised (the other columns' convention)."""
-    by_formations = driver.formations_stability(curves, timeout)
+    stabilised (the other columns' convention); None where the reading does not apply."""
+    by_formations = driver.formations_stability(curves, timeout, tcs)
+    if by_formations is None:
+        return None
     return np.array([np.nan if t is None else float(t) for t in by_formations])
 
 
@@ -95,8 +97,9 @@ def checkpoint_entry(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
             t, found = metrics.time_to_stability(np.asarray(c["probe_optimal"], bool)[None])
             stability.append(float(t[0]) if found[0] else np.nan)
         columns["stability"] = np.array(stability)
-        if blob["config"].tcs and all(k in curves[0] for k in metrics.PROBE_CURVES):
-            columns["stability_formations"] = formations_column(curves, blob["config"].timeout)
+        by_formations = formations_column(curves, blob["config"].timeout, blob["config"].tcs)
+        if by_formations is not None:
+            columns["stability_formations"] = by_formations
     for col, stat in driver.METRIC_SOURCE.items():
         columns[col] = np.array([c[stat][-1] if len(c[stat]) else np.nan for c in curves], float)
     for col, curve in driver.FINAL_CURVES.items():
@@ -152,15 +155,15 @@ def load(arg: str) -> dict:
             if "probe_optimal" in curves:
                 goal = list(curves["probe_goal"]) if "probe_goal" in curves else None
                 columns.update(probe_columns(list(curves["probe_optimal"]), goal))
-            tcs = entry["config"].get("tcs")
-            has = all(k in curves for k in metrics.PROBE_CURVES)
-            if tcs and has and "stability_formations" not in columns:
+            if "stability_formations" not in columns and "probe_opt" in curves:
                 # A summary from before the column: the curves give it.
-                rows = curves["probe_opt"].shape[0]
-                per_seed = [{k: curves[k][i] for k in metrics.PROBE_CURVES} for i in range(rows)]
-                columns["stability_formations"] = formations_column(
-                    per_seed, entry["config"]["timeout"]
-                )
+                keys = [k for k in metrics.PROBE_CURVES if k in curves]
+                seeds = range(len(curves["probe_opt"]))
+                per_seed = [{k: curves[k][i] for k in keys} for i in seeds]
+                cfg = entry["config"]
+                by_formations = formations_column(per_seed, cfg["timeout"], cfg.get("tcs"))
+                if by_formations is not None:
+                    columns["stability_formations"] = by_formations
     return {"label": arg, "folder": str(folder), "name": name, "entry": entry, "columns": columns}
 
 

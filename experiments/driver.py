@@ -78,11 +78,12 @@ def per_seed_metrics(results: dict) -> dict[str, list]:
         ],
         "stabilised": [s["stabilised"] for s in seeds],
     }
-    has_curves = all(k in seeds[0]["curves"] for k in metrics.PROBE_CURVES)
-    if results.get("probes", True) and results["config"].get("tcs") and has_curves:
-        out["stability_formations"] = formations_stability(
-            [s["curves"] for s in seeds], results["config"]["timeout"]
+    if results.get("probes", True):
+        by_formations = formations_stability(
+            [s["curves"] for s in seeds], results["config"]["timeout"], results["config"].get("tcs")
         )
+        if by_formations is not None:
+            out["stability_formations"] = by_formations
     for col, stat in METRIC_SOURCE.items():
         out[col] = [s["final"][stat] for s in seeds]
     tail = max(1, results["n_trials"] // 20)  # the last 10% of exploit trials
@@ -92,9 +93,15 @@ def per_seed_metrics(results: dict) -> dict[str, list]:
     return out
 
 
-def formations_stability(curves: Sequence[dict], timeout: int) -> list[int | None]:
+def formations_stability(
+    curves: Sequence[dict], timeout: int, tcs: bool = True
+) -> list[int | None] | None:
     """Per seed, the trial opening the first 50-probe streak of probes that take the fewest [M]
-    formations (`metrics.optimal_probes(..., "formations")`); None where there is none."""
+    formations (`metrics.optimal_probes(..., "formations")`); None where there is none. None
+    instead of the list where the reading does not apply: a run without TCS, or curves from
+    before `probe_goal` (checkpoints that lack one of `metrics.PROBE_CURVES`)."""
+    if not tcs or not curves or not all(k in curves[0] for k in metrics.PROBE_CURVES):
+        return None
     out = []
     for c in curves:
         t, found = metrics.time_to_stability(metrics.optimal_probes(c, timeout, "formations")[None])
