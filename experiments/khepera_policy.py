@@ -66,8 +66,8 @@ def trial_stats(record: dict, ir_threshold: float, warn: int) -> dict:
     obs = np.asarray(record["obs"], float)[:rows]
     action = np.asarray(record["action"], int)[:rows]
     bump = np.asarray(record["bump"], bool)[:rows]
-    near = obs[:, :3].max(axis=1) > ir_threshold
     ref = np.asarray(khepera.reference_action(obs, ir_threshold)) if rows else np.zeros(0, int)
+    near = ref != FORWARD  # the rule turns exactly where an IR input reads above the threshold
     turn = action != FORWARD
     warned = [near[max(0, b - warn + 1) : b + 1].any() for b in np.flatnonzero(bump)]
     return {

@@ -72,8 +72,15 @@ def classify(run: Run, record: dict) -> dict:
     tol = 1e-4 * full
     away = int((gain < -tol).sum())
     clipped = int((np.abs(move).sum(-1) < full - tol).sum())  # in any direction
-    fewest = int(tcs.optimal_formations(opt, run.config.timeout)) if run.config.tcs else 1
+    timeout = run.config.timeout if run.config.tcs else None  # None: not TCS
+    fewest = int(tcs.optimal_formations(opt, timeout)) if timeout else 1
     optimal = probe_optimal(run.config, goal, steps, opt, formations)
+    # The stability_formations reading; without TCS formations count moves, so it does not apply.
+    fewest_only = None
+    if timeout:
+        fewest_only = bool(
+            metrics.probe_is_optimal(goal, steps, opt, formations, timeout, "formations")
+        )
     if optimal:
         cause = None
     elif not goal:
@@ -86,12 +93,11 @@ def classify(run: Run, record: dict) -> dict:
         "steps": steps,
         "opt": opt,
         "formations": formations,
-        "extra_formations": formations - fewest if run.config.tcs else 0,
+        "extra_formations": formations - fewest if timeout else 0,
         "clipped_moves": clipped,
         "away_moves": away,
         "optimal": optimal,
-        # Without TCS a trial's formations count its moves: the fewest-[M] reading does not apply.
-        "fewest_formations": (goal and formations == fewest) if run.config.tcs else None,
+        "fewest_formations": fewest_only,
         "cause": cause,
     }
 
