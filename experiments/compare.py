@@ -143,9 +143,7 @@ def load(arg: str) -> dict:
         raise ValueError(f"{folder} has no configuration {name!r}; it has {sorted(configs)}")
     entry = configs[name]
     columns = {}
-    for col in driver.COLUMNS:
-        if col.startswith("stability") and not entry.get("probes", True):
-            continue  # no probes, no stability (Khepera): not a row of unstable seeds
+    for col in driver.shown_columns(entry.get("probes", True)):
         values = driver.column_values(entry, col)
         if values is not None:
             columns[col] = np.asarray(values, float)
@@ -204,7 +202,7 @@ def compare(a: dict, b: dict) -> dict:
 
 def _text(col: str, values: np.ndarray) -> str:
     text = mean_std_text(values)
-    if col.startswith("stability"):
+    if col in driver.STABILITY_COLUMNS:
         text += f" ({int(np.isfinite(values).sum())}/{values.size} stable)"
     return text
 

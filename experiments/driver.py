@@ -53,6 +53,13 @@ FINAL_CURVES = {
 # stability_formations: TCS runs only, time to stability counting a probe optimal when it takes
 # the fewest [M] formations, however many moves (`metrics.optimal_probes`, SPEC 5.2 [A]).
 COLUMNS = ("stability", "stability_formations", *METRIC_SOURCE, *FINAL_CURVES)
+STABILITY_COLUMNS = ("stability", "stability_formations")
+
+
+def shown_columns(probes: bool) -> tuple[str, ...]:
+    """The `COLUMNS` a table shows: without probe starts (mountain car, Khepera) there is no time
+    to stability, so its columns go rather than showing a row of unstable seeds."""
+    return COLUMNS if probes else tuple(c for c in COLUMNS if c not in STABILITY_COLUMNS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,16 +162,14 @@ def table(summary: dict, names: Sequence[str], paper: dict) -> str:
     header += ["p (ours)", "p (paper)"]
     rows = []
     probes = any(summary["configs"][n].get("probes", True) for n in names)
-    for col in COLUMNS:
-        if col.startswith("stability") and not probes:
-            continue  # no probe start (mountain car, Khepera): no time to stability to show
+    for col in shown_columns(probes):
         vals = [column_values(summary["configs"][n], col) for n in names]
         if all(v is None for v in vals):
             continue
         ours = []
         for n, v in zip(names, vals, strict=True):
             text = "n/a" if v is None else mean_std_text(v)
-            if col.startswith("stability") and v is not None:
+            if col in STABILITY_COLUMNS and v is not None:
                 text += f" ({summary['configs'][n]['metrics'][col]['n']}/{len(v)} stable)"
             ours.append(text)
         paper_vals = [str(paper.get(col, {}).get(n, "")) for n in names]

@@ -133,6 +133,18 @@ def _pct(v: float) -> str:
     return "n/a" if not np.isfinite(v) else f"{v:.0%}"
 
 
+def check_settings(trials: int, ir: float, warn: int, flags: bool = False) -> None:
+    """`ValueError` for a replay setting out of range, naming the command-line flag when `flags`
+    (from `main`) and the keyword otherwise (library callers of `policy_report`)."""
+    name = (lambda n: f"--{n}") if flags else (lambda n: n)
+    require_at_least(name("trials"), trials, 1)
+    require_at_least(name("warn"), warn, 1)
+    if not 0 < ir < 1:
+        raise ValueError(
+            f"{name('ir')} must be in (0, 1) (IR inputs are scaled to [0, 1]), got {ir}"
+        )
+
+
 def policy_report(
     checkpoint,
     trials: int = 8,
@@ -145,10 +157,7 @@ def policy_report(
     `membranes` "persist" / "reset"), with the settings: what `main` prints and saves. With
     `reference`, also the reference rule over `trials` fresh starts in the run's arena and
     timeout (`khepera.reference_report`)."""
-    require_at_least("trials", trials, 1)
-    require_at_least("warn", warn, 1)
-    if not 0 < ir < 1:
-        raise ValueError(f"ir must be in (0, 1) (IR inputs are scaled to [0, 1]), got {ir}")
+    check_settings(trials, ir, warn)
     if not Path(checkpoint).is_file():
         raise ValueError(f"checkpoint {checkpoint} does not exist")
     run = Run.load(checkpoint, {"tcs_membranes": membranes} if membranes else None)
@@ -237,10 +246,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     )
     ap.add_argument("--out", type=Path, help="JSON report (default: <checkpoint>.policy.json)")
     args = ap.parse_args(argv)
-    require_at_least("--trials", args.trials, 1)  # the flags' names; policy_report checks again
-    require_at_least("--warn", args.warn, 1)
-    if not 0 < args.ir < 1:
-        raise ValueError(f"--ir must be in (0, 1) (IR inputs are scaled to [0, 1]), got {args.ir}")
+    check_settings(args.trials, args.ir, args.warn, flags=True)
     out = policy_report(
         args.checkpoint, args.trials, args.ir, args.warn, args.membranes, args.reference
     )

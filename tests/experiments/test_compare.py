@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from experiments import compare, grid_nxcsf
+from experiments import compare, driver, grid_nxcsf
 from jaxlcs.runner import Run
 
 TINY = ["--trials", "4", "--N", "60", "--max-hidden", "4", "--no-progress", "--net", "mlp"]
@@ -71,7 +71,7 @@ def test_compare_of_a_run_with_itself_names_the_config_and_refuses_what_is_missi
     two["configs"]["mlp2"] = {**two["configs"]["mlp"], "probes": False}
     (tmp_path / "two" / "summary.json").write_text(json.dumps(two))
     out = compare.main([f"{tmp_path / 'two'}:mlp2", f"{tmp_path / 'two'}:mlp"])
-    assert "stability" not in out["metrics"] and "neurons" in out["metrics"]
+    assert not set(driver.STABILITY_COLUMNS) & set(out["metrics"]) and "neurons" in out["metrics"]
     assert ["probes", False, True] in out["differing_settings"]
 
 

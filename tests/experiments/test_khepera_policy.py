@@ -87,6 +87,11 @@ def test_refuses_other_envs_and_bad_flags(tmp_path):
         khepera_policy.main([str(tmp_path / "none.ckpt")])
     with pytest.raises(ValueError, match="warn"):
         khepera_policy.trial_stats(_trial(), 0.05, 0)
+    # library callers get the keyword's name, not the flag's
+    with pytest.raises(ValueError, match=r"^ir must be in \(0, 1\)"):
+        khepera_policy.policy_report("x.ckpt", ir=0.0)
+    with pytest.raises(ValueError, match=r"^trials must"):
+        khepera_policy.policy_report("x.ckpt", trials=0)
 
 
 @pytest.mark.slow

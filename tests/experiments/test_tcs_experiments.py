@@ -124,7 +124,7 @@ def test_mountain_car_tiny_has_no_probes(tmp_path, capsys):
         assert all(0 <= r[k] <= 1 for k in ("agreement", "no_push_share"))
     text = capsys.readouterr().out
     assert "push-with-velocity" in text
-    assert "\nstability " not in text  # no stability row without probes
+    assert "\nstability" not in text  # no stability rows (by moves or formations) without probes
     assert "\nmutation " in text
     assert entry["probes"] is False and entry["env"] == "mountain-car"
     assert entry["config"]["timeout"] == 200

@@ -261,3 +261,7 @@ def test_khepera_notebook_replays_the_policy_against_the_reference(tmp_path, ker
     # Without POLICY_TRIALS the cell says how to ask for the replay.
     nb = execute("khepera", kernel, RESULTS=str(folder), CHECKPOINT=str(ckpt))
     assert "POLICY_TRIALS = 0" in stream_text(nb)
+    # Without a checkpoint, the inspection cell says so once and the policy cell stays quiet.
+    nb = execute("khepera", kernel, RESULTS=str(folder), POLICY_TRIALS=1)
+    text = stream_text(nb)
+    assert text.count("No population checkpoint") == 1 and "replayed trials" not in text
