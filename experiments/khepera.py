@@ -24,7 +24,9 @@ The readings and ablations of `experiments.common.READINGS` are options here too
 `--membranes reset`: fresh membranes at every evaluation; `both` runs each option side by side,
 the others' configurations named by suffix, e.g. snn-memreset with trajectory-snn-memreset.png).
 `--reference K` also runs a hand-written reactive rule for K trials (`reference_action`: forward,
-turning away from the side whose IR reads above 0.05) as a yardstick for the learnt formations.
+turning away from the side whose IR reads above 0.05) as a yardstick for the learnt formations,
+and a waypoint policy that reads the true pose and steers round the box (`waypoint_action`: not
+a policy the learner could express, but a floor for the formations and periods the task needs).
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
-from envs.khepera import CONTROL_PERIOD, KheperaParams, plot_arena
+from envs.khepera import CONTROL_PERIOD, KheperaParams, plot_arena, sensors
 from envs.khepera.env import FORWARD, LEFT, RIGHT
 from experiments import driver
 from experiments.common import (
@@ -131,30 +133,68 @@ def reference_action(obs: jax.Array, ir_threshold: float = REFERENCE_IR) -> jax.
     return jnp.where(near, turn, FORWARD).astype(jnp.int32)
 
 
+#: The waypoint policy's heading tolerance (rad) before it turns, and its route: round the box
+#: by the corner nearer the start (past the box's corners at +-0.4 with the body's radius and a
+#: turn's width to spare), then to a point past the goal line.
+WAYPOINT_TOLERANCE = 0.15
+WAYPOINT_CORNER = 0.75
+WAYPOINT_GOAL = (0.9, 0.9)
+WAYPOINT_REACHED = 0.1  # m from the corner that counts as passing it
+REFERENCE_POLICIES = ("reactive", "waypoint")
+
+
+def waypoint_corner(pose: jax.Array) -> jax.Array:
+    """The corner the waypoint policy passes from a start pose (x, y, yaw): upper-left when the
+    start lies nearer the left wall (y > x), lower-right otherwise."""
+    c = WAYPOINT_CORNER
+    return jnp.where(pose[1] > pose[0], jnp.array([-c, c]), jnp.array([c, -c]))
+
+
+def waypoint_action(pose: jax.Array, target: jax.Array) -> jax.Array:
+    """A floor, not a sensor policy: reads the true pose (x, y, yaw) and steers for `target`,
+    turning (left for a target to the left) while the heading is off by more than
+    `WAYPOINT_TOLERANCE`, forward otherwise."""
+    err = jnp.arctan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]
+    err = (err + jnp.pi) % (2 * jnp.pi) - jnp.pi
+    turn = jnp.where(err > 0, LEFT, RIGHT)
+    return jnp.where(jnp.abs(err) > WAYPOINT_TOLERANCE, turn, FORWARD).astype(jnp.int32)
+
+
+def _pose(state) -> jax.Array:
+    q = state.data.qpos
+    return jnp.stack([q[0], q[1], sensors.yaw(q[3:7])])
+
+
 @functools.cache
-def _reference_trial(timeout: int, ir_threshold: float):
+def _reference_trial(timeout: int, ir_threshold: float, policy: str):
     env, _ = envs.make(ENV)
+    goal_point = jnp.asarray(WAYPOINT_GOAL)
 
     def trial(key, params):
         key, k0 = jax.random.split(key)
         obs, state = env.reset(k0, params)
+        corner = waypoint_corner(_pose(state))
 
         def body(c):
-            obs, state, _, key, periods, bumps, formations, t_i, goal = c
+            obs, state, _, key, periods, bumps, formations, t_i, goal, passed = c
             key, k = jax.random.split(key)
-            obs, state, _, done, info = env.step(
-                k, state, reference_action(obs, ir_threshold), params
-            )
+            if policy == "waypoint":
+                pose = _pose(state)
+                passed = passed | (jnp.linalg.norm(pose[:2] - corner) < WAYPOINT_REACHED)
+                action = waypoint_action(pose, jnp.where(passed, goal_point, corner))
+            else:
+                action = reference_action(obs, ir_threshold)
+            obs, state, _, done, info = env.step(k, state, action, params)
             t_i = t_i + 1
             drop = info["bump"] | (t_i >= timeout)
             formations = formations + (drop & ~done)
             t_i = jnp.where(drop, 0, t_i)
             return (obs, state, done, key, info["steps"], bumps + info["bump"], formations, t_i,
-                    info["goal"])  # fmt: skip
+                    info["goal"], passed)  # fmt: skip
 
         zero = jnp.asarray(0)
-        init = (obs, state, jnp.asarray(False), key, zero, zero, jnp.asarray(1), zero,
-                jnp.asarray(False))  # fmt: skip
+        false = jnp.asarray(False)
+        init = (obs, state, false, key, zero, zero, jnp.asarray(1), zero, false, false)
         c = jax.lax.while_loop(lambda c: ~c[2], body, init)
         return {"periods": c[4], "bumps": c[5], "formations": c[6], "goal": c[8]}
 
@@ -162,18 +202,28 @@ def _reference_trial(timeout: int, ir_threshold: float):
 
 
 def reference_report(
-    params: KheperaParams, n_trials: int, timeout: int = TIMEOUT, ir_threshold=REFERENCE_IR
+    params: KheperaParams,
+    n_trials: int,
+    timeout: int = TIMEOUT,
+    ir_threshold=REFERENCE_IR,
+    policy: str = "reactive",
 ) -> dict:
-    """`reference_action` over n_trials fresh starts (keys 0, 1, ...): per trial its control
+    """A hand-written policy over n_trials fresh starts (keys 0, 1, ...): per trial its control
     periods (reverses included, the env's `steps`), bumps, [M] formations as the learner would
     count them (one at the start, one after each bump and after every `timeout` actions since the
-    last, as the learner's sets time out) and whether it reached the goal; and their means."""
-    trial = _reference_trial(int(timeout), float(ir_threshold))
+    last, as the learner's sets time out) and whether it reached the goal; and their means.
+    `policy` "reactive" is `reference_action` on the learner's inputs; "waypoint" is
+    `waypoint_action` on the true pose, round the box by `waypoint_corner`: not a policy the
+    learner could express, but a floor for the formations and periods the task needs."""
+    if policy not in REFERENCE_POLICIES:
+        raise ValueError(f"policy must be one of {REFERENCE_POLICIES}, got {policy!r}")
+    trial = _reference_trial(int(timeout), float(ir_threshold), policy)
     rows = [jax.device_get(trial(jax.random.PRNGKey(k), params)) for k in range(n_trials)]
     out = {k: [r[k].item() for r in rows] for k in ("periods", "bumps", "formations", "goal")}
     for k in ("periods", "bumps", "formations", "goal"):
         out[f"mean_{k}"] = float(np.mean(out[k]))
     out.update(trials=n_trials, timeout=int(timeout), ir_threshold=float(ir_threshold))
+    out["policy"] = policy
     return out
 
 
@@ -239,8 +289,9 @@ def parser():
         "--reference",
         type=int,
         default=0,
-        help="also run the hand-written reference policy (`reference_action`) for this many "
-        "trials (default 0: skip) and record its periods, bumps, [M] formations and goal share",
+        help="also run the hand-written reference policy (`reference_action`) and the waypoint "
+        "floor (`waypoint_action`) for this many trials each (default 0: skip) and record their "
+        "periods, bumps, [M] formations and goal shares",
     )
     return ap
 
@@ -276,21 +327,26 @@ def main(argv: list[str] | None = None) -> dict:
     names = [s.name for s in specs]
     summary = driver.run_profile("khepera", args, PROFILES, specs, names, PAPER)
     out = driver.results_folder("khepera", args, name)
-    ref = None
+    ref = floor = None
     if args.reference:
-        ref = reference_report(specs[0].env_params, args.reference, specs[0].config.timeout)
-        print(
-            f"reference policy (forward, turn away from IR > {ref['ir_threshold']:g}), "
-            f"{ref['trials']} trials: {ref['mean_formations']:.1f} [M] formations, "
-            f"{ref['mean_bumps']:.1f} bumps, {ref['mean_periods']:.0f} control periods, "
-            f"{ref['mean_goal']:.0%} to the goal"
-        )
+        params, timeout = specs[0].env_params, specs[0].config.timeout
+        ref = reference_report(params, args.reference, timeout)
+        floor = reference_report(params, args.reference, timeout, policy="waypoint")
+        for text, r in (
+            (f"reference policy (forward, turn away from IR > {ref['ir_threshold']:g})", ref),
+            ("waypoint floor (reads the true pose, round the box: not a sensor policy)", floor),
+        ):
+            print(
+                f"{text}, {r['trials']} trials: {r['mean_formations']:.1f} [M] formations, "
+                f"{r['mean_bumps']:.1f} bumps, {r['mean_periods']:.0f} control periods, "
+                f"{r['mean_goal']:.0%} to the goal"
+            )
     for config_name in names:
         entry = summary["configs"][config_name]
         entry["switches"] = switch_shares(entry["counters"])
         report_extras(config_name, entry)
         if ref is not None:  # the same env and timeout for every configuration
-            entry["reference"] = ref
+            entry["reference"], entry["waypoint"] = ref, floor
         final_ckpt = out / f"{config_name}.final.ckpt"
         if final_ckpt.exists():
             run = Run.load(final_ckpt)

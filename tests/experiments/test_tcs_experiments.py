@@ -4,10 +4,13 @@ import argparse
 import dataclasses
 import json
 
+import jax
 import numpy as np
 import pytest
 
+import envs
 from envs.khepera import KheperaParams
+from envs.khepera.env import FORWARD, LEFT, RIGHT
 from experiments import driver, grid_tcs, grid_tcs_small_step, khepera, mountain_car
 from jaxlcs.runner import Run
 
@@ -219,6 +222,9 @@ def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
     cap = 60 + KheperaParams().reverse_max_steps
     assert ref["trials"] == 2 and len(ref["periods"]) == 2 and max(ref["periods"]) <= cap
     assert ref["timeout"] == 200 and ref["mean_goal"] == np.mean(ref["goal"])
+    floor = entry["waypoint"]  # the pose-reading floor, over the same two starts
+    assert floor["policy"] == "waypoint" and ref["policy"] == "reactive"
+    assert floor["trials"] == 2 and max(floor["periods"]) <= cap
     assert set(entry["switches"]) == {
         f"{p}{k}"
         for p in ("", "exploit_")
@@ -257,8 +263,6 @@ def test_tcs_tables_time_stability_also_by_formations_alone():
 
 
 def test_khepera_reference_rule_turns_away_from_the_nearest_wall():
-    from envs.khepera.env import FORWARD, LEFT, RIGHT
-
     #        IR 0 (left), IR 2 (front), IR 5 (right), then the three light readings
     obs = np.array(
         [
@@ -273,6 +277,40 @@ def test_khepera_reference_rule_turns_away_from_the_nearest_wall():
     assert int(khepera.reference_action(obs[1], ir_threshold=0.5)) == FORWARD
     with pytest.raises(ValueError, match="--reference"):
         khepera.main(["--quick", "--reference", "-1"])
+
+
+def test_khepera_waypoint_policy_steers_for_its_target_round_the_box():
+    # poses (x, y, yaw) and targets: ahead, to the left, to the right, behind on the left
+    pose = np.array([[0, 0, 0], [0, 0, 0], [0, 0, np.pi / 2], [0, 0, np.pi / 2]], np.float32)
+    target = np.array([[1, 0.1], [1, 1], [1, 0], [-1, -0.1]], np.float32)
+    got = [int(khepera.waypoint_action(p, t)) for p, t in zip(pose, target, strict=True)]
+    assert got == [FORWARD, LEFT, RIGHT, LEFT]
+    c = khepera.WAYPOINT_CORNER
+    # a start nearer the left wall goes round the box's upper-left corner, else its lower-right
+    np.testing.assert_allclose(khepera.waypoint_corner(np.array([-0.95, -0.6, 0.0])), [-c, c])
+    np.testing.assert_allclose(khepera.waypoint_corner(np.array([-0.6, -0.95, 0.0])), [c, -c])
+    assert c > 0.4 + 0.035  # clear of the box's corner by more than the body's radius
+    with pytest.raises(ValueError, match="policy must be one of"):
+        khepera.reference_report(KheperaParams(), 1, policy="oracle")
+
+
+@pytest.mark.slow
+def test_khepera_waypoint_floor_reaches_the_goal_in_few_formations():
+    """The pose-reading floor from 2 starts: to the goal, each set ending only at a timeout or a
+    bump, over at least the straight-line distance to the goal line at full speed."""
+    params = KheperaParams()
+    r = khepera.reference_report(params, 2, timeout=200, policy="waypoint")
+    assert r["goal"] == [True, True]
+    # wheel radius 7.5 mm; the per-action slip factors are 1 + N(0, slip_sigma)
+    per_period = params.v_max * 0.0075 * params.control_period * (1 + 3 * params.slip_sigma)
+    for key, periods, bumps, formations in zip(
+        range(2), r["periods"], r["bumps"], r["formations"], strict=True
+    ):
+        _, state = envs.make("khepera")[0].reset(jax.random.split(jax.random.PRNGKey(key))[1],
+                                                 params)  # fmt: skip
+        x, y = np.asarray(state.data.qpos[:2])
+        assert periods >= (1.6 - x - y) / np.sqrt(2) / per_period
+        assert 1 <= formations <= 1 + bumps + periods // 200
 
 
 @pytest.mark.slow
