@@ -22,7 +22,9 @@ majority of forward actions" (Sect. 9).
 
 `--membranes reset` replays the same population with fresh membranes at every evaluation (the
 `tcs_membranes` ablation; `Run.load`'s config_changes), to show what the carried spiking state
-does to the actions. A trial's last row is left out of the action figures: `Run.play`'s state
+does to the actions. `--reference` also runs the reference rule and the waypoint floor
+(`khepera.waypoint_action`, which reads the true pose) from as many fresh starts, in the run's
+arena and timeout. A trial's last row is left out of the action figures: `Run.play`'s state
 after it is the next trial's start. Prints a table and writes the figures as JSON (default:
 <checkpoint>.policy.json).
 """
@@ -155,8 +157,8 @@ def policy_report(
 ) -> dict:
     """Every seed's `replay` of a Khepera checkpoint (membranes as the run had them, or
     `membranes` "persist" / "reset"), with the settings: what `main` prints and saves. With
-    `reference`, also the reference rule over `trials` fresh starts in the run's arena and
-    timeout (`khepera.reference_report`)."""
+    `reference`, also the reference rule and the waypoint floor over `trials` fresh starts in
+    the run's arena and timeout (`khepera.reference_report`)."""
     check_settings(trials, ir, warn)
     if not Path(checkpoint).is_file():
         raise ValueError(f"checkpoint {checkpoint} does not exist")
@@ -184,6 +186,9 @@ def policy_report(
     }
     if reference:
         out["reference"] = khepera.reference_report(run.env_params, trials, run.config.timeout, ir)
+        out["waypoint"] = khepera.reference_report(
+            run.env_params, trials, run.config.timeout, policy="waypoint"
+        )
     return out
 
 
@@ -215,13 +220,14 @@ def format_report(out: dict) -> str:
         f"{out['membranes']}\ngreedy policy over {out['trials']} replayed trials per seed (near: "
         f"IR > {out['ir']}):\n{format_table(header, rows)}"
     )
-    if "reference" in out:
-        ref = out["reference"]
-        text += (
-            f"\nreference rule over {ref['trials']} fresh starts: goal {ref['mean_goal']:.0%}, "
-            f"{ref['mean_periods']:.0f} periods, {ref['mean_formations']:.1f} [M], "
-            f"{ref['mean_bumps']:.1f} bumps"
-        )
+    for key, what in (("reference", "reference rule"), ("waypoint", "waypoint floor (true pose)")):
+        if key in out:
+            ref = out[key]
+            text += (
+                f"\n{what} over {ref['trials']} fresh starts: goal {ref['mean_goal']:.0%}, "
+                f"{ref['mean_periods']:.0f} periods, {ref['mean_formations']:.1f} [M], "
+                f"{ref['mean_bumps']:.1f} bumps"
+            )
     return text
 
 
@@ -236,7 +242,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument(
         "--reference",
         action="store_true",
-        help="also run the reference rule for --trials fresh starts (its own trials)",
+        help="also run the reference rule and the waypoint floor (reads the true pose) for "
+        "--trials fresh starts each (their own trials)",
     )
     ap.add_argument(
         "--membranes",

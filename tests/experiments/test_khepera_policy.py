@@ -120,3 +120,6 @@ def test_replay_of_a_tiny_run_matches_its_greedy_trajectory(tmp_path):
     ref = saved["reference"]
     assert ref["trials"] == 2 and ref["timeout"] == run.config.timeout
     assert max(ref["periods"]) <= 60 + run.env_params.reverse_max_steps
+    floor = saved["waypoint"]
+    assert floor["policy"] == "waypoint" and floor["timeout"] == run.config.timeout
+    assert max(floor["periods"]) <= 60 + run.env_params.reverse_max_steps
