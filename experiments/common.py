@@ -134,7 +134,8 @@ READINGS = {
         "literal: eps0 = 0.005",
     ),
     # SPEC 2.7: spiking membranes persist within a TCS trial; "reset" is an ablation (fresh
-    # membranes at every evaluation), offered by the TCS scripts only.
+    # membranes at every evaluation), offered by the TCS scripts only, for spiking nets only (an
+    # MLP has no membranes, so its "-memreset" would repeat its own run).
     "tcs_membranes": Reading(
         "--membranes",
         "persist",
@@ -142,6 +143,7 @@ READINGS = {
         "TCS membranes (SPEC 2.7): persist within a trial (default), reset: fresh at every "
         "evaluation (an ablation)",
         tcs_only=True,
+        snn_only=True,
     ),
     # SPEC 4.8: a continuing set re-selects its action on the per-action predictions; "member"
     # is an ablation (a roulette over the members, so headcount counts), TCS scripts only.

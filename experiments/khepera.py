@@ -23,6 +23,8 @@ seeds' final populations (`trajectory_steps` in the summary: their lengths, seed
 The readings and ablations of `experiments.common.READINGS` are options here too (e.g.
 `--membranes reset`: fresh membranes at every evaluation; `both` runs each option side by side,
 the others' configurations named by suffix, e.g. snn-memreset with trajectory-snn-memreset.png).
+`--net mlp` (or `both`) runs the sigmoid MLP version with the same settings as a baseline (the
+paper runs only the spiking one here; its config is "mlp", its picture trajectory-mlp.png).
 `--reference K` also runs a hand-written reactive rule for K trials (`reference_action`: forward,
 turning away from the side whose IR reads above 0.05) as a yardstick for the learnt formations,
 and a waypoint policy that reads the true pose and steers round the box (`waypoint_action`: not
@@ -78,11 +80,14 @@ PAPER = {"recomputed_share": {"snn": 0.68}}
 TIMEOUT = 200  # control periods of 64 ms, our reading [A] (the module docstring)
 
 
-def make_config(n: int, max_hidden: int, timeout: int = TIMEOUT, **overrides) -> XCSFConfig:
-    """The paper's Khepera learner (SPEC 5.5); `overrides` are the readings' and ablations'
-    (`experiments.common.READINGS`)."""
+def make_config(
+    n: int, max_hidden: int, timeout: int = TIMEOUT, net: str = "snn", **overrides
+) -> XCSFConfig:
+    """The paper's Khepera learner (SPEC 5.5), spiking or (`net="mlp"`, a baseline the paper does
+    not run here) sigmoid MLP with the same birth settings; `overrides` are the readings' and
+    ablations' (`experiments.common.READINGS`)."""
     settings = dict(
-        net="snn",
+        net=net,
         N=n,
         max_hidden=max_hidden,
         initial_hidden=6,
@@ -257,7 +262,7 @@ def report_extras(config_name: str, entry: dict) -> None:
 
 def trajectory_file(config_name: str) -> str:
     """The greedy-trajectory picture of a configuration: trajectory.png for the paper's ("snn"),
-    trajectory-<name>.png for a reading's or ablation's."""
+    trajectory-<name>.png for the MLP's and for a reading's or ablation's."""
     return "trajectory.png" if config_name == "snn" else f"trajectory-{config_name}.png"
 
 
@@ -283,6 +288,12 @@ def parser():
         help=f"TCS timeout, control periods (default {TIMEOUT} at {CONTROL_PERIOD:g} s)",
     )
     ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
+    ap.add_argument(
+        "--net",
+        choices=["snn", "mlp", "both"],
+        default="snn",
+        help="spiking (the paper's), MLP (a baseline with the same settings) or both",
+    )
     add_reading_options(ap, tcs=True)
     add_phi_option(ap)
     ap.add_argument(
@@ -313,9 +324,11 @@ def make_specs(args) -> list[driver.Spec]:
     )
     timeout = periods_for(TIMEOUT * CONTROL_PERIOD, cp) if args.timeout is None else args.timeout
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
+    nets = ["snn", "mlp"] if args.net == "both" else [args.net]
     return [
-        driver.Spec("snn" + suffix, ENV, make_config(n, h, timeout, **kw), params)
-        for suffix, kw in reading_variants(args, "snn")
+        driver.Spec(net + suffix, ENV, make_config(n, h, timeout, net, **kw), params)
+        for net in nets
+        for suffix, kw in reading_variants(args, net)
     ]
 
 

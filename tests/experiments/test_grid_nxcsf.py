@@ -177,6 +177,9 @@ def test_tcs_ablations_are_offered_to_tcs_scripts_only():
     grid_nxcsf.add_reading_options(ap, tcs=True)
     variants = dict(grid_nxcsf.reading_variants(ap.parse_args(["--membranes", "both"])))
     assert variants == {"": {}, "-memreset": {"tcs_membranes": "reset"}}
+    # an MLP has no membranes: no "-memreset" run that would repeat its own
+    mlp = dict(grid_nxcsf.reading_variants(ap.parse_args(["--membranes", "both"]), "mlp"))
+    assert mlp == {"": {}}
     variants = dict(grid_nxcsf.reading_variants(ap.parse_args(["--reselection", "member"])))
     assert variants == {"-bymember": {"tcs_reselection": "member"}}
     with pytest.raises(SystemExit):

@@ -208,6 +208,11 @@ def test_khepera_takes_the_tcs_ablations_side_by_side():
     ]
     with pytest.raises(SystemExit):  # argparse refuses an unknown choice
         ap.parse_args(["--membranes", "sometimes"])
+    # --net both adds the MLP baseline with the same settings (no membranes to reset)
+    specs = khepera.make_specs(ap.parse_args(["--paper", "--net", "both", "--membranes", "both"]))
+    assert [s.name for s in specs] == ["snn", "snn-memreset", "mlp"]
+    assert specs[2].config == dataclasses.replace(specs[0].config, net="mlp")
+    assert khepera.trajectory_file("mlp") == "trajectory-mlp.png"
 
 
 @pytest.mark.slow
