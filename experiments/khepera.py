@@ -222,13 +222,14 @@ def reference_report(
     learner could express, but a floor for the formations and periods the task needs."""
     if policy not in REFERENCE_POLICIES:
         raise ValueError(f"policy must be one of {REFERENCE_POLICIES}, got {policy!r}")
-    trial = _reference_trial(int(timeout), float(ir_threshold), policy)
+    reactive = policy == "reactive"  # the waypoint policy reads no IR: one compile for any
+    trial = _reference_trial(int(timeout), float(ir_threshold) if reactive else 0.0, policy)
     rows = [jax.device_get(trial(jax.random.PRNGKey(k), params)) for k in range(n_trials)]
     out = {k: [r[k].item() for r in rows] for k in ("periods", "bumps", "formations", "goal")}
     for k in ("periods", "bumps", "formations", "goal"):
         out[f"mean_{k}"] = float(np.mean(out[k]))
-    out.update(trials=n_trials, timeout=int(timeout), ir_threshold=float(ir_threshold))
-    out["policy"] = policy
+    out.update(trials=n_trials, timeout=int(timeout), policy=policy)
+    out["ir_threshold"] = float(ir_threshold) if reactive else None
     return out
 
 

@@ -230,6 +230,7 @@ def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
     floor = entry["waypoint"]  # the pose-reading floor, over the same two starts
     assert floor["policy"] == "waypoint" and ref["policy"] == "reactive"
     assert floor["trials"] == 2 and max(floor["periods"]) <= cap
+    assert floor["ir_threshold"] is None and ref["ir_threshold"] == khepera.REFERENCE_IR
     assert set(entry["switches"]) == {
         f"{p}{k}"
         for p in ("", "exploit_")
