@@ -317,6 +317,7 @@ def test_khepera_waypoint_floor_reaches_the_goal_in_few_formations():
         x, y = np.asarray(state.data.qpos[:2])
         assert periods >= (1.6 - x - y) / np.sqrt(2) / per_period
         assert 1 <= formations <= 1 + bumps + periods // 200
+        assert formations <= 10  # measured: 4-6 over 24 starts (README, Khepera), the rule's 7-111
 
 
 @pytest.mark.slow
