@@ -159,15 +159,9 @@ def waypoint_action(pose: jax.Array, target: jax.Array) -> jax.Array:
     """A floor, not a sensor policy: reads the true pose (x, y, yaw) and steers for `target`,
     turning (left for a target to the left) while the heading is off by more than
     `WAYPOINT_TOLERANCE`, forward otherwise."""
-    err = jnp.arctan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]
-    err = (err + jnp.pi) % (2 * jnp.pi) - jnp.pi
+    err = sensors.wrap_angle(jnp.arctan2(target[1] - pose[1], target[0] - pose[0]) - pose[2])
     turn = jnp.where(err > 0, LEFT, RIGHT)
     return jnp.where(jnp.abs(err) > WAYPOINT_TOLERANCE, turn, FORWARD).astype(jnp.int32)
-
-
-def _pose(state) -> jax.Array:
-    q = state.data.qpos
-    return jnp.stack([q[0], q[1], sensors.yaw(q[3:7])])
 
 
 @functools.cache
@@ -178,13 +172,13 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
     def trial(key, params):
         key, k0 = jax.random.split(key)
         obs, state = env.reset(k0, params)
-        corner = waypoint_corner(_pose(state))
+        corner = waypoint_corner(sensors.pose_of(state.data.qpos))
 
         def body(c):
             obs, state, _, key, periods, bumps, formations, t_i, goal, passed = c
             key, k = jax.random.split(key)
             if policy == "waypoint":
-                pose = _pose(state)
+                pose = sensors.pose_of(state.data.qpos)
                 passed = passed | (jnp.linalg.norm(pose[:2] - corner) < WAYPOINT_REACHED)
                 action = waypoint_action(pose, jnp.where(passed, goal_point, corner))
             else:
@@ -231,6 +225,16 @@ def reference_report(
     out.update(trials=n_trials, timeout=int(timeout), policy=policy)
     out["ir_threshold"] = float(ir_threshold) if reactive else None
     return out
+
+
+def reference_text(r: dict) -> str:
+    """One line of a `reference_report`'s means, as `main` and `experiments.khepera_policy`
+    print them."""
+    return (
+        f"{r['trials']} trials: {r['mean_formations']:.1f} [M] formations, "
+        f"{r['mean_bumps']:.1f} bumps, {r['mean_periods']:.0f} control periods, "
+        f"{r['mean_goal']:.0%} to the goal"
+    )
 
 
 TRAJECTORY_SEEDS = 4  # seeds whose greedy trial trajectory.png draws (readable up to ~4 lines)
@@ -350,11 +354,7 @@ def main(argv: list[str] | None = None) -> dict:
             (f"reference policy (forward, turn away from IR > {ref['ir_threshold']:g})", ref),
             ("waypoint floor (reads the true pose, round the box: not a sensor policy)", floor),
         ):
-            print(
-                f"{text}, {r['trials']} trials: {r['mean_formations']:.1f} [M] formations, "
-                f"{r['mean_bumps']:.1f} bumps, {r['mean_periods']:.0f} control periods, "
-                f"{r['mean_goal']:.0%} to the goal"
-            )
+            print(f"{text}, {reference_text(r)}")
     for config_name in names:
         entry = summary["configs"][config_name]
         entry["switches"] = switch_shares(entry["counters"])

@@ -222,12 +222,7 @@ def format_report(out: dict) -> str:
     )
     for key, what in (("reference", "reference rule"), ("waypoint", "waypoint floor (true pose)")):
         if key in out:
-            ref = out[key]
-            text += (
-                f"\n{what} over {ref['trials']} fresh starts: goal {ref['mean_goal']:.0%}, "
-                f"{ref['mean_periods']:.0f} periods, {ref['mean_formations']:.1f} [M], "
-                f"{ref['mean_bumps']:.1f} bumps"
-            )
+            text += f"\n{what}, fresh starts, {khepera.reference_text(out[key])}"
     return text
 
 

@@ -237,7 +237,7 @@ class KheperaEnv(Environment[KheperaState, KheperaParams]):
         """Device side: (obs [6], readings) with readings "ir" [8], "light" [8], "pose" [3]."""
         key_ir, key_light = jax.random.split(key)
         data = state.data
-        pose = jnp.stack([data.qpos[0], data.qpos[1], sensors.yaw(data.qpos[3:7])])
+        pose = sensors.pose_of(data.qpos)
         ir = sensors.ir_response(sensors.ir_distances(self.model, data, pose), params.ir_red_factor)
         ir = sensors.with_noise(key_ir, ir, params.ir_noise)
         light = sensors.light_response(pose, jnp.asarray(params.light_pos), params.light_power)

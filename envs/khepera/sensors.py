@@ -133,6 +133,11 @@ def bumper_hits(data: mjx.Data, chassis: int, robot_body: int) -> jax.Array:
     return jnp.any(touching[:, None] & (jnp.abs(offset) <= BUMPER_HALF_WIDTH), axis=0)
 
 
+def pose_of(qpos: jax.Array) -> jax.Array:
+    """Device side: the robot's pose (x, y, yaw) [3] from its free joint's qpos [7]."""
+    return jnp.stack([qpos[0], qpos[1], yaw(qpos[3:7])])
+
+
 def yaw(quat: jax.Array) -> jax.Array:
     """Device side: heading [] about z of a unit quaternion [4] (w, x, y, z)."""
     w, x, y, z = quat[0], quat[1], quat[2], quat[3]
