@@ -72,12 +72,12 @@ def classify(run: Run, record: dict) -> dict:
     tol = 1e-4 * full
     away = int((gain < -tol).sum())
     clipped = int((np.abs(move).sum(-1) < full - tol).sum())  # in any direction
-    timeout = run.config.timeout if run.config.tcs else None  # None: not TCS
-    fewest = int(tcs.optimal_formations(opt, timeout)) if timeout else 1
+    is_tcs, timeout = run.config.tcs, run.config.timeout
+    fewest = int(tcs.optimal_formations(opt, timeout)) if is_tcs else 1
     optimal = probe_optimal(run.config, goal, steps, opt, formations)
     # The stability_formations reading; without TCS formations count moves, so it does not apply.
     fewest_only = None
-    if timeout:
+    if is_tcs:
         fewest_only = bool(
             metrics.probe_is_optimal(goal, steps, opt, formations, timeout, "formations")
         )
@@ -93,7 +93,7 @@ def classify(run: Run, record: dict) -> dict:
         "steps": steps,
         "opt": opt,
         "formations": formations,
-        "extra_formations": formations - fewest if timeout else 0,
+        "extra_formations": formations - fewest if is_tcs else 0,
         "clipped_moves": clipped,
         "away_moves": away,
         "optimal": optimal,
