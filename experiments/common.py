@@ -83,6 +83,22 @@ def read_json(path: str | os.PathLike) -> dict:
     return json.loads(path.read_text()) if path.exists() else {}
 
 
+def config_name(folder: Path, name: str, names: Sequence[str]) -> str:
+    """The configuration a `FOLDER[:NAME]` argument names among the folder's `names`: `name`, or
+    the only one when `name` is empty; a `ValueError` lists them otherwise."""
+    names = sorted(names)
+    if not name:
+        if len(names) > 1:
+            raise ValueError(
+                f"{folder} holds {len(names)} configurations; name one as {folder}:NAME, "
+                f"NAME one of {names}"
+            )
+        (name,) = names
+    if name not in names:
+        raise ValueError(f"{folder} has no configuration {name!r}; it has {names}")
+    return name
+
+
 def format_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     """A plain-text table with aligned columns."""
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments import driver
-from experiments.common import format_table, mean_std_text, read_json, write_json
+from experiments.common import config_name, format_table, mean_std_text, read_json, write_json
 from jaxlcs import metrics
 
 PROBE_COLUMNS = (
@@ -132,15 +132,7 @@ def load(arg: str) -> dict:
             f"{folder} holds no finished configuration (no summary.json with configs): finish "
             "or resume its run first"
         )
-    if not name:
-        if len(configs) > 1:
-            raise ValueError(
-                f"{folder} holds {len(configs)} configurations; name one as {folder}:NAME, "
-                f"NAME one of {sorted(configs)}"
-            )
-        (name,) = configs
-    if name not in configs:
-        raise ValueError(f"{folder} has no configuration {name!r}; it has {sorted(configs)}")
+    name = config_name(folder, name, configs)
     entry = configs[name]
     columns = {}
     for col in driver.shown_columns(entry.get("probes", True)):

@@ -1,0 +1,103 @@
+"""experiments.blocks: a run's learning curve per block of exploit trials and probes."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments import blocks, grid_tcs
+from jaxlcs.runner import Run
+
+TINY = ["--trials", "8", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
+
+
+def test_blocks_of_hand_made_curves():
+    """Ten exploit trials in blocks of 4 (the last holds 2), probes one per exploit trial, and
+    population records every 4 explore + exploit trials."""
+    curves = {
+        "exploit_steps": np.arange(1, 11),
+        "exploit_formations": np.array([1, 2, 3, 30, 5, 6, 7, 8, 12, 11]),
+        "exploit_goal": np.array([1, 1, 0, 1, 1, 1, 1, 1, 1, 0], bool),
+        "probe_optimal": np.array([0, 1, 1, 0, 1, 1, 1, 1, 0, 1], bool),
+        "probe_goal": np.array([1, 1, 1, 0, 1, 1, 1, 1, 1, 1], bool),
+        "stats_trial": np.array([4, 8, 12, 16, 20]),
+        "mu": np.array([0.1, 0.2, 0.3, 0.4, 0.5]),
+        "connected": np.array([1.0, 2, 3, 4, 5]),
+        "macroclassifiers": np.array([10.0, 20, 30, 40, 50]),
+    }
+    rows = blocks.seed_blocks(curves, 4, within=11)
+    assert [r["exploit_trials"] for r in rows] == [[0, 4], [4, 8], [8, 10]]
+    assert [r["steps_mean"] for r in rows] == [2.5, 6.5, 9.5]
+    assert [r["steps_median"] for r in rows] == [2.5, 6.5, 9.5]
+    assert [r["formations_mean"] for r in rows] == [9.0, 6.5, 11.5]
+    assert [r["goal_share"] for r in rows] == [0.75, 1.0, 0.5]
+    # Within 11 formations and at the goal: trials 0, 1 (2 is not at the goal, 3 takes 30);
+    # 4-7; trial 8 takes 12, trial 9 is not at the goal.
+    assert [r["goal_within"] for r in rows] == [2, 4, 0]
+    assert [r["probe_optimal"] for r in rows] == [0.5, 1.0, 0.5]
+    assert [r["probe_streak"] for r in rows] == [2, 4, 1]
+    assert [r["probe_goal"] for r in rows] == [0.75, 1.0, 1.0]
+    # Exploit trial j ends at explore + exploit trial 2j + 2: blocks end at 8, 16 and 20.
+    assert [r["mu"] for r in rows] == [0.2, 0.4, 0.5]
+    assert [r["macroclassifiers"] for r in rows] == [20.0, 40.0, 50.0]
+    # Without TCS, goal or probe curves the block has only what there is.
+    bare = blocks.seed_blocks({"exploit_steps": np.arange(3)}, 2)
+    assert set(bare[0]) == {"exploit_trials", "steps_mean", "steps_median", *blocks.STATE_COLUMNS}
+    assert np.isnan(bare[0]["mu"])
+    with pytest.raises(ValueError, match="every must be >= 1"):
+        blocks.seed_blocks(curves, 0)
+
+
+def test_blocks_of_a_finished_tcs_run_and_of_its_checkpoint(tmp_path, capsys):
+    out = tmp_path / "tcs"
+    grid_tcs.main([*TINY, "--net", "mlp", "--out", str(out)])
+    capsys.readouterr()
+    got = blocks.main([str(out), "--every", "3", "--within", "2", "--json", str(tmp_path / "b")])
+    text = capsys.readouterr().out
+    assert "seed 0: 2 blocks" in text and "goal within 2 [M]" in text
+    with np.load(out / "mlp_curves.npz") as f:
+        arrays = dict(f)
+    for i, seed in enumerate((0, 1)):
+        rows = got["seeds"][str(seed)]
+        steps = arrays["exploit_steps"][i]
+        assert steps.size == 4
+        assert [r["exploit_trials"] for r in rows] == [[0, 3], [3, 4]]
+        assert rows[0]["steps_mean"] == pytest.approx(steps[:3].mean())
+        assert rows[1]["formations_mean"] == pytest.approx(arrays["exploit_formations"][i][3])
+        assert rows[0]["probe_optimal"] == pytest.approx(arrays["probe_optimal"][i][:3].mean())
+        assert rows[1]["macroclassifiers"] == arrays["macroclassifiers"][i][-1]
+    assert json.loads((tmp_path / "b").read_text())["seeds"].keys() == {"0", "1"}
+    # The final checkpoint gives the same rows as the curves.
+    again = blocks.main([str(out / "mlp.final.ckpt"), "--every", "3", "--within", "2"])
+    np.testing.assert_equal(again["seeds"], got["seeds"])
+
+
+def test_blocks_of_a_stopped_run_and_refusals(tmp_path):
+    config = grid_tcs.make_config("mlp", 60, 4)
+    run = Run(grid_tcs.ENV, config, seeds=[3], n_trials=40, record_every=2)
+    while run.ee_done.min() < 6:
+        run.step()
+    run.save(tmp_path / "mlp.ckpt")
+    got = blocks.main([str(tmp_path), "--every", "2"])
+    c = run.curves[0]
+    rows = got["seeds"]["3"]
+    assert sum(r["exploit_trials"][1] - r["exploit_trials"][0] for r in rows) == len(
+        c["exploit_steps"]
+    )
+    assert rows[0]["steps_mean"] == pytest.approx(np.mean(c["exploit_steps"][:2]))
+    with pytest.raises(ValueError, match="does not exist"):
+        blocks.main([str(tmp_path / "none.ckpt")])
+    with pytest.raises(ValueError, match="does not exist"):
+        blocks.main([str(tmp_path / "none")])
+    with pytest.raises(ValueError, match="no configuration 'snn'; it has \\['mlp'\\]"):
+        blocks.main([f"{tmp_path}:snn"])
+    (tmp_path / "snn.ckpt").write_bytes((tmp_path / "mlp.ckpt").read_bytes())
+    with pytest.raises(ValueError, match="holds 2 configurations"):
+        blocks.main([str(tmp_path)])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="holds no curves"):
+        blocks.main([str(tmp_path / "empty")])
+    with pytest.raises(ValueError, match="--every must be >= 1"):
+        blocks.main([f"{tmp_path}:mlp", "--every", "0"])
+    with pytest.raises(ValueError, match="--within must be >= 1"):
+        blocks.main([f"{tmp_path}:mlp", "--within", "0"])
