@@ -14,7 +14,9 @@ from `<name>_curves.npz` when it finished, else from its `<name>.ckpt`. Per bloc
   reached the goal within F formations (eq. 7 pays the goal's set more than ε0 = 5 only up to
   about 11 formations at φ = 0.45);
 - probes, where the run has them: the share optimal (`jaxlcs.runner.probe_optimal`), the share
-  that reached the goal, and the longest streak of optimal probes inside the block;
+  that reached the goal, under TCS the share that took the fewest [M] formations however many
+  moves (SPEC 5.2's other reading, `jaxlcs.metrics.probe_is_optimal`), and the longest streak of
+  optimal probes inside the block;
 - the population at the block's end (the last record at or before it; explore and exploit
   trials alternate, SPEC 1.1, so exploit trial j ends at explore + exploit trial 2j + 2): μ,
   connected hidden neurons and macroclassifiers.
@@ -38,13 +40,19 @@ from jaxlcs import metrics
 STATE_COLUMNS = ("mu", "connected", "macroclassifiers")
 
 
-def _checkpoint(path: Path) -> tuple[list[dict], list[int]]:
+def _tcs_timeout(config) -> int | None:
+    """The TCS timeout of a config (a dataclass or its JSON dict), None without TCS."""
+    get = config.get if isinstance(config, dict) else lambda k: getattr(config, k, None)
+    return int(get("timeout")) if get("tcs") else None
+
+
+def _checkpoint(path: Path) -> tuple[list[dict], list[int], int | None]:
     with open(path, "rb") as f:
         blob = pickle.load(f)
-    if not isinstance(blob, dict) or "curves" not in blob or "seeds" not in blob:
+    if not isinstance(blob, dict) or not {"curves", "seeds", "config"} <= set(blob):
         raise ValueError(f"{path} is not a jaxlcs.runner.Run checkpoint")
     curves = [{k: np.asarray(v) for k, v in c.items()} for c in blob["curves"]]
-    return curves, [int(s) for s in blob["seeds"]]
+    return curves, [int(s) for s in blob["seeds"]], _tcs_timeout(blob["config"])
 
 
 def _names(folder: Path) -> list[str]:
@@ -54,15 +62,16 @@ def _names(folder: Path) -> list[str]:
 
 
 def load(arg: str) -> dict:
-    """{"label", "name", "seeds", "curves": one dict of numpy curves per seed, "source"} for one
-    argument; a `ValueError` says what is missing."""
+    """{"label", "name", "seeds", "curves": one dict of numpy curves per seed, "source",
+    "timeout": the TCS timeout or None} for one argument; a `ValueError` says what is missing."""
     if arg.endswith(".ckpt"):
         path = Path(arg)
         if not path.is_file():
             raise ValueError(f"checkpoint {path} does not exist")
-        curves, seeds = _checkpoint(path)
+        curves, seeds, timeout = _checkpoint(path)
         name = path.name.removesuffix(".ckpt").removesuffix(".final")
-        return {"label": arg, "name": name, "seeds": seeds, "curves": curves, "source": str(path)}
+        return {"label": arg, "name": name, "seeds": seeds, "curves": curves,
+                "source": str(path), "timeout": timeout}  # fmt: skip
     folder, _, name = arg.partition(":")
     folder = Path(folder)
     if not folder.is_dir():
@@ -79,13 +88,14 @@ def load(arg: str) -> dict:
         curves = [{k: v[i] for k, v in arrays.items()} for i in range(n_seeds)]
         entry = read_json(folder / "summary.json").get("configs", {}).get(name, {})
         seeds = [int(s) for s in entry.get("seeds", range(n_seeds))]
+        timeout = _tcs_timeout(entry["config"]) if "config" in entry else None
         return {"label": arg, "name": name, "seeds": seeds, "curves": curves,
-                "source": str(curves_path)}  # fmt: skip
+                "source": str(curves_path), "timeout": timeout}  # fmt: skip
     for ckpt in (folder / f"{name}.ckpt", folder / f"{name}.final.ckpt"):
         if ckpt.is_file():
-            curves, seeds = _checkpoint(ckpt)
+            curves, seeds, timeout = _checkpoint(ckpt)
             return {"label": arg, "name": name, "seeds": seeds, "curves": curves,
-                    "source": str(ckpt)}  # fmt: skip
+                    "source": str(ckpt), "timeout": timeout}  # fmt: skip
     raise ValueError(f"{folder} has neither {curves_path.name} nor {name}.ckpt")
 
 
@@ -101,8 +111,11 @@ def _state_at(curves: dict, ee_trial: int) -> dict:
     return {k: float(curves[k][i]) if i >= 0 and k in curves else np.nan for k in STATE_COLUMNS}
 
 
-def seed_blocks(curves: dict, every: int, within: int | None = None) -> list[dict]:
-    """One row per block of `every` exploit trials of one seed's curves (module docstring)."""
+def seed_blocks(
+    curves: dict, every: int, within: int | None = None, timeout: int | None = None
+) -> list[dict]:
+    """One row per block of `every` exploit trials of one seed's curves (module docstring);
+    `timeout`, a TCS run's, adds the share of probes that took the fewest [M] formations."""
     require_at_least("every", every, 1)
     if within is not None:
         require_at_least("within", within, 1)
@@ -134,6 +147,10 @@ def seed_blocks(curves: dict, every: int, within: int | None = None) -> list[dic
             row["probe_streak"] = int(metrics.longest_streak(o[None])[0])
             if probe_goal is not None and len(probe_goal) > lo:
                 row["probe_goal"] = float(np.asarray(probe_goal[lo:hi], bool).mean())
+            if timeout is not None and all(k in curves for k in metrics.PROBE_CURVES):
+                block = {k: np.asarray(curves[k][lo:hi]) for k in metrics.PROBE_CURVES}
+                fewest = metrics.optimal_probes(block, timeout, "formations")
+                row["probe_fewest"] = float(fewest.mean())
         row.update(_state_at(curves, 2 * hi))
         rows.append(row)
     return rows
@@ -154,6 +171,7 @@ TEXT_COLUMNS = (
     ("goal within F", lambda r: _fmt(r.get("goal_within"))),
     ("probe optimal", lambda r: _fmt(r.get("probe_optimal"), 2)),
     ("probe goal", lambda r: _fmt(r.get("probe_goal"), 2)),
+    ("probe fewest [M]", lambda r: _fmt(r.get("probe_fewest"), 2)),
     ("probe streak", lambda r: _fmt(r.get("probe_streak"))),
     ("μ", lambda r: _fmt(r["mu"], 3)),
     ("neurons", lambda r: _fmt(r["connected"], 3)),
@@ -193,7 +211,7 @@ def main(argv: list[str] | None = None) -> dict:
     if args.within is not None:
         require_at_least("--within", args.within, 1)
     run = load(args.run)
-    per_seed = [seed_blocks(c, args.every, args.within) for c in run["curves"]]
+    per_seed = [seed_blocks(c, args.every, args.within, run["timeout"]) for c in run["curves"]]
     print(report(run, per_seed, args.within))
     out = {
         "label": run["label"],

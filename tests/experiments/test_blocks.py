@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from experiments import blocks, grid_tcs
+from jaxlcs import tcs
 from jaxlcs.runner import Run
 
 TINY = ["--trials", "8", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
@@ -20,12 +21,15 @@ def test_blocks_of_hand_made_curves():
         "exploit_goal": np.array([1, 1, 0, 1, 1, 1, 1, 1, 1, 0], bool),
         "probe_optimal": np.array([0, 1, 1, 0, 1, 1, 1, 1, 0, 1], bool),
         "probe_goal": np.array([1, 1, 1, 0, 1, 1, 1, 1, 1, 1], bool),
+        "probe_opt": np.full(10, 28),
+        "probe_steps": np.full(10, 30),
+        "probe_formations": np.array([2, 3, 2, 2, 2, 2, 3, 3, 2, 2]),
         "stats_trial": np.array([4, 8, 12, 16, 20]),
         "mu": np.array([0.1, 0.2, 0.3, 0.4, 0.5]),
         "connected": np.array([1.0, 2, 3, 4, 5]),
         "macroclassifiers": np.array([10.0, 20, 30, 40, 50]),
     }
-    rows = blocks.seed_blocks(curves, 4, within=11)
+    rows = blocks.seed_blocks(curves, 4, within=11, timeout=20)
     assert [r["exploit_trials"] for r in rows] == [[0, 4], [4, 8], [8, 10]]
     assert [r["steps_mean"] for r in rows] == [2.5, 6.5, 9.5]
     assert [r["steps_median"] for r in rows] == [2.5, 6.5, 9.5]
@@ -37,6 +41,10 @@ def test_blocks_of_hand_made_curves():
     assert [r["probe_optimal"] for r in rows] == [0.5, 1.0, 0.5]
     assert [r["probe_streak"] for r in rows] == [2, 4, 1]
     assert [r["probe_goal"] for r in rows] == [0.75, 1.0, 1.0]
+    # The fewest formations for n* = 28 at timeout 20 is 2, at the goal: probes 0 and 2 (3 is
+    # not at the goal); 4 and 5; 8 and 9.
+    assert [r["probe_fewest"] for r in rows] == [0.5, 0.5, 1.0]
+    assert "probe_fewest" not in blocks.seed_blocks(curves, 4)[0]
     # Exploit trial j ends at explore + exploit trial 2j + 2: blocks end at 8, 16 and 20.
     assert [r["mu"] for r in rows] == [0.2, 0.4, 0.5]
     assert [r["macroclassifiers"] for r in rows] == [20.0, 40.0, 50.0]
@@ -66,6 +74,9 @@ def test_blocks_of_a_finished_tcs_run_and_of_its_checkpoint(tmp_path, capsys):
         assert rows[1]["formations_mean"] == pytest.approx(arrays["exploit_formations"][i][3])
         assert rows[0]["probe_optimal"] == pytest.approx(arrays["probe_optimal"][i][:3].mean())
         assert rows[1]["macroclassifiers"] == arrays["macroclassifiers"][i][-1]
+        least = tcs.optimal_formations(arrays["probe_opt"][i][:3], 20)
+        fewest = arrays["probe_goal"][i][:3] & (arrays["probe_formations"][i][:3] == least)
+        assert rows[0]["probe_fewest"] == pytest.approx(fewest.mean())
     assert json.loads((tmp_path / "b").read_text())["seeds"].keys() == {"0", "1"}
     # The final checkpoint gives the same rows as the curves.
     again = blocks.main([str(out / "mlp.final.ckpt"), "--every", "3", "--within", "2"])
