@@ -11,9 +11,10 @@ discount (an ablation: over ~75 formations the paper's 0.45 leaves e^(-0.45 * 75
 2e-12, of the goal's reward; README, Khepera). `--control-period` sets the seconds per action
 (SPEC 5.5 [A], 64 ms by default; an ablation: eq. 7's e^(-rho * t_i) counts periods, so longer
 ones discount the same drive less), keeping the timeout, the trial cap and the bump's reverse cap
-at their lengths in seconds. A bump ends the action set
-(SPEC 5.5). Steps-to-goal counts [M] formations (paper: about 75 at the start, near optimal by
-300 trials).
+at their lengths in seconds. A bump ends the action set (SPEC 5.5); `--bumper-half-width` sets
+how far either side of its +-45 deg mount each bumper reaches (SPEC 5.5 [A], 45 deg by default;
+others are an ablation). Steps-to-goal counts [M] formations (paper: about 75 at the start, near
+optimal by 300 trials).
 
 Besides `experiments.driver`'s results, the summary records how the action changed within trials:
 `recomputed` (a continuing [A] re-selected another action, SPEC 4.8) against `dont_match` (the
@@ -294,6 +295,15 @@ def parser():
     )
     ap.add_argument("--max-steps", type=int, dest="max_steps", help="trial cap, control periods")
     ap.add_argument(
+        "--bumper-half-width",
+        type=float,
+        default=KheperaParams.bumper_half_width,
+        dest="bumper_half_width",
+        help="degrees each bumper covers either side of its +-45 deg mount (default "
+        f"{KheperaParams.bumper_half_width:g}: the front half; SPEC 5.5 [A]; others are an "
+        "ablation)",
+    )
+    ap.add_argument(
         "--net",
         choices=["snn", "mlp", "both"],
         default="snn",
@@ -326,7 +336,9 @@ def make_specs(args) -> list[driver.Spec]:
         if args.max_steps is None
         else args.max_steps,
         reverse_max_steps=periods_for(default.reverse_max_steps * CONTROL_PERIOD, cp),
+        bumper_half_width=args.bumper_half_width,
     )
+    params.validate()  # a bad flag fails here, naming its field, before any run
     timeout = periods_for(TIMEOUT * CONTROL_PERIOD, cp) if args.timeout is None else args.timeout
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]

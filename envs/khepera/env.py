@@ -94,6 +94,8 @@ class KheperaParams:
     - reverse_distance: how far a bump backs the robot off, m, in (0, 0.5] (0.10).
     - reverse_max_steps: cap on a reverse in control periods, >= 1 (40, about twice the 21 a free
       0.10 m reverse takes).
+    - bumper_half_width: degrees each bumper covers either side of its mount at +-45 deg, in
+      (0, 90] (SPEC 5.5 [A]: 45, so the two cover the front half; the paper gives no width).
     """
 
     v_max: float = 10.0
@@ -111,6 +113,7 @@ class KheperaParams:
     control_period: float = CONTROL_PERIOD
     reverse_distance: float = 0.10
     reverse_max_steps: int = 40
+    bumper_half_width: float = sensors.BUMPER_HALF_WIDTH_DEG
 
     def validate(self) -> None:
         """Host side: raise ValueError naming the first bad field (concrete values only)."""
@@ -157,6 +160,12 @@ class KheperaParams:
             "(0, 0.5]",
         )
         check_param("reverse_max_steps", self.reverse_max_steps, lambda v: v >= 1, "[1, inf)")
+        check_param(
+            "bumper_half_width",
+            self.bumper_half_width,
+            lambda v: (v > 0) & (v <= 90),
+            "(0, 90] degrees",
+        )
 
 
 @struct.dataclass
@@ -286,7 +295,9 @@ class KheperaEnv(Environment[KheperaState, KheperaParams]):
             data = data.replace(ctrl=jnp.where(phase == _REVERSE, back, drive))
             data = mjx.step(self.model, data)
             k = k + 1
-            hits = sensors.bumper_hits(data, self._chassis, self._robot) & (phase == _ACT)
+            hits = sensors.bumper_hits(
+                data, self._chassis, self._robot, params.bumper_half_width
+            ) & (phase == _ACT)
             bump = jnp.any(hits)
             bumpers = bumpers | hits
             bump_xy = jnp.where(bump, data.qpos[:2], bump_xy)

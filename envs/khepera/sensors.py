@@ -51,10 +51,11 @@ LIGHT_DARK = 500.0  # [WB] lookup: 500 at E = 0 ...
 LIGHT_BRIGHT = 10.0  # ... down to 10 at E >= 0.2 (saturating)
 LIGHT_SATURATION = 0.2
 
-# Bumpers B1, B2 at +-45 deg front ([P] Fig. 8b); each covers the 90 deg quarter around its mount,
-# so together they cover the front half of the body [A].
+# Bumpers B1, B2 at +-45 deg front ([P] Fig. 8b); by default each covers the 90 deg quarter around
+# its mount, so together they cover the front half of the body [A]
+# (KheperaParams.bumper_half_width).
 BUMPER_ANGLE = np.array([np.pi / 4, -np.pi / 4])
-BUMPER_HALF_WIDTH = np.pi / 4
+BUMPER_HALF_WIDTH_DEG = 45.0  # the default of KheperaParams.bumper_half_width
 
 # Only geom group 0 (walls, box) reflects IR, so rays skip the robot and the floor (arena.xml).
 _RAY_GROUPS = (1, 0, 0, 0, 0, 0)
@@ -116,12 +117,15 @@ def with_noise(key: jax.Array, reading: jax.Array, sigma: jax.Array | float) -> 
     return jnp.clip(noisy, 0.0, 1.0)
 
 
-def bumper_hits(data: mjx.Data, chassis: int, robot_body: int) -> jax.Array:
+def bumper_hits(
+    data: mjx.Data, chassis: int, robot_body: int, half_width_deg=BUMPER_HALF_WIDTH_DEG
+) -> jax.Array:
     """Device side: bool [2] (B1 front-left, B2 front-right), from MJX contact data.
 
     A bumper fires when the chassis touches an obstacle (contact distance < 0) at a bearing within
-    its quarter. The contact list and `xpos`/`xquat` come from the same forward pass at the start
-    of the last `mjx.step`, so both describe the same pose. MJX keeps contacts on the JAX
+    `half_width_deg` of its mount (by default its quarter). The contact list and `xpos`/`xquat`
+    come from the same forward pass at the start of the last `mjx.step`, so both describe the same
+    pose. MJX keeps contacts on the JAX
     implementation's data (`data._impl.contact`, as MJX's own constraint code reads them).
     """
     contact = data._impl.contact
@@ -130,7 +134,7 @@ def bumper_hits(data: mjx.Data, chassis: int, robot_body: int) -> jax.Array:
     rel = contact.pos[:, :2] - data.xpos[robot_body, :2]
     bearing = jnp.arctan2(rel[:, 1], rel[:, 0]) - yaw(data.xquat[robot_body])
     offset = wrap_angle(bearing[:, None] - jnp.asarray(BUMPER_ANGLE)[None, :])
-    return jnp.any(touching[:, None] & (jnp.abs(offset) <= BUMPER_HALF_WIDTH), axis=0)
+    return jnp.any(touching[:, None] & (jnp.abs(offset) <= jnp.deg2rad(half_width_deg)), axis=0)
 
 
 def pose_of(qpos: jax.Array) -> jax.Array:

@@ -164,6 +164,22 @@ def test_bump_on_contact_then_reverse_10_cm():
     assert not run["bump"][:, 3].any()
 
 
+def test_narrower_bumpers_miss_a_head_on_wall():
+    """bumper_half_width (SPEC 5.5 [A]): at 20 deg either side of the +-45 deg mounts, a wall met
+    head-on (bearing 0, 45 deg from each mount) fires neither bumper, so the robot stays pressed
+    to it; met at +-30 deg heading (bearing -+30, 15 deg from a mount) it fires that one."""
+    headings = np.radians([0.0, 30.0, -30.0, 180.0])
+    poses = np.array([[0.9, 0.0, 0], [0.9, 0.2, 0], [0.9, -0.2, 0], [0.5, 0.6, 0]])
+    poses[:, 2] = headings
+    run = drive(poses, np.full((20, B), FORWARD), EXACT.replace(bumper_half_width=20.0))
+    assert not run["bump"][:, 0].any()
+    assert run["pose"][-1, 0, 0] == pytest.approx(1 - RADIUS, abs=2e-3)  # at the wall, not backed
+    first = np.argmax(run["bump"], axis=0)
+    assert run["bump"][:, 1].any() and run["bump"][:, 2].any()
+    assert run["bumpers"][first[1], 1].tolist() == [False, True]
+    assert run["bumpers"][first[2], 2].tolist() == [True, False]
+
+
 def test_ir_rises_within_range_and_is_zero_beyond():
     # Sensor 2 faces the east wall (heading 0); sensor 0 does at heading -63 deg.
     gaps = np.array([0.03, 0.015, 0.0101, 0.009, 0.008, 0.007, 0.006])
@@ -335,6 +351,8 @@ def test_no_recompilation_after_warm_up():
         ("max_steps", 0, "[1, inf)"),
         ("reverse_distance", 0.0, "(0, 0.5]"),
         ("control_period", 0.0, "(0, 1.024] s"),
+        ("bumper_half_width", 0.0, "(0, 90] degrees"),
+        ("bumper_half_width", 91.0, "(0, 90] degrees"),
     ],
 )
 def test_bad_params_raise(field, value, allowed):

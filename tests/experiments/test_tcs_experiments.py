@@ -193,6 +193,10 @@ def test_khepera_control_period_keeps_the_counts_lengths_in_seconds():
         khepera.make_specs(ap.parse_args(["--control-period", "-0.064"]))
     with pytest.raises(ValueError, match="timeout"):
         khepera.make_specs(ap.parse_args(["--timeout", "0"]))
+    (narrow,) = khepera.make_specs(ap.parse_args(["--paper", "--bumper-half-width", "15"]))
+    assert narrow.env_params == KheperaParams(max_steps=10000, bumper_half_width=15.0)
+    with pytest.raises(ValueError, match=r"bumper_half_width .*\(0, 90\] degrees"):
+        khepera.make_specs(ap.parse_args(["--bumper-half-width", "120"]))
 
 
 def test_khepera_takes_the_tcs_ablations_side_by_side():
