@@ -125,8 +125,8 @@ def bumper_hits(
     A bumper fires when the chassis touches an obstacle (contact distance < 0) at a bearing within
     `half_width_deg` of its mount (by default its quarter). The contact list and `xpos`/`xquat`
     come from the same forward pass at the start of the last `mjx.step`, so both describe the same
-    pose. MJX keeps contacts on the JAX
-    implementation's data (`data._impl.contact`, as MJX's own constraint code reads them).
+    pose. MJX keeps contacts on the JAX implementation's data (`data._impl.contact`, as MJX's own
+    constraint code reads them).
     """
     contact = data._impl.contact
     mine = (contact.geom[:, 0] == chassis) | (contact.geom[:, 1] == chassis)

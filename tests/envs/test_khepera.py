@@ -6,6 +6,8 @@ MJX compiles are slow on CPU, so every test shares four jitted functions with fi
 a batch of B worlds for `step`, N placements for `observe`, N keys for `reset`.
 """
 
+import pickle
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -178,6 +180,18 @@ def test_narrower_bumpers_miss_a_head_on_wall():
     assert run["bump"][:, 1].any() and run["bump"][:, 2].any()
     assert run["bumpers"][first[1], 1].tolist() == [False, True]
     assert run["bumpers"][first[2], 2].tolist() == [True, False]
+
+
+def test_params_pickled_before_bumper_half_width_read_its_default():
+    """Checkpoints pickle KheperaParams; one written before the field existed has no such
+    attribute and must read the default (45 deg), in a pytree of the same leaves."""
+    state = dict(vars(PARAMS))
+    del state["bumper_half_width"]
+    old = object.__new__(KheperaParams)
+    old.__dict__.update(state)
+    restored = pickle.loads(pickle.dumps(old))
+    assert restored.bumper_half_width == 45.0 and restored == PARAMS
+    assert len(jax.tree.leaves(restored)) == len(jax.tree.leaves(PARAMS))
 
 
 def test_ir_rises_within_range_and_is_zero_beyond():
