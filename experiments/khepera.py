@@ -127,6 +127,19 @@ def switch_shares(counters: dict) -> dict:
 #: sees of its input").
 REFERENCE_IR = 0.05
 
+#: A bump repeats the previous one when the robot, reversed 10 cm off a wall, drives back into it:
+#: within REPEAT_DISTANCE (m) of where that bump left it and REPEAT_ACTIONS actions later (the
+#: straight drive back takes about 21).
+REPEAT_DISTANCE = 0.15
+REPEAT_ACTIONS = 60
+
+
+def repeats_last_bump(xy, t, last_xy, last_t):
+    """Whether a bump that left the robot at `xy` after action `t` repeats the previous one, which
+    left it at `last_xy` after action `last_t` (negative: there was none). jnp or numpy."""
+    near = jnp.linalg.norm(jnp.asarray(xy) - jnp.asarray(last_xy), axis=-1) < REPEAT_DISTANCE
+    return (last_t >= 0) & (t - last_t <= REPEAT_ACTIONS) & near
+
 
 def reference_action(obs: jax.Array, ir_threshold: float = REFERENCE_IR) -> jax.Array:
     """The reference policy, a hand-written reactive rule (not the paper's): forward until one of
@@ -176,7 +189,7 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
         corner = waypoint_corner(sensors.pose_of(state.data.qpos))
 
         def body(c):
-            obs, state, _, key, periods, bumps, formations, t_i, goal, passed = c
+            obs, state, _, key, periods, bumps, formations, t_i, goal, passed, last = c
             key, k = jax.random.split(key)
             if policy == "waypoint":
                 pose = sensors.pose_of(state.data.qpos)
@@ -189,14 +202,25 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
             drop = info["bump"] | (t_i >= timeout)
             formations = formations + (drop & ~done)
             t_i = jnp.where(drop, 0, t_i)
+            t, last_xy, last_t, repeats = last
+            xy = info["pose"][:2]
+            repeat = info["bump"] & repeats_last_bump(xy, t, last_xy, last_t)
+            last = (
+                t + 1,
+                jnp.where(info["bump"], xy, last_xy),
+                jnp.where(info["bump"], t, last_t),
+                repeats + repeat,
+            )
             return (obs, state, done, key, info["steps"], bumps + info["bump"], formations, t_i,
-                    info["goal"], passed)  # fmt: skip
+                    info["goal"], passed, last)  # fmt: skip
 
         zero = jnp.asarray(0)
         false = jnp.asarray(False)
-        init = (obs, state, false, key, zero, zero, jnp.asarray(1), zero, false, false)
+        last = (zero, jnp.zeros(2), jnp.asarray(-1), zero)  # action, last bump's xy and action
+        init = (obs, state, false, key, zero, zero, jnp.asarray(1), zero, false, false, last)
         c = jax.lax.while_loop(lambda c: ~c[2], body, init)
-        return {"periods": c[4], "bumps": c[5], "formations": c[6], "goal": c[8]}
+        return {"periods": c[4], "bumps": c[5], "formations": c[6], "goal": c[8],
+                "repeats": c[10][3]}  # fmt: skip
 
     return jax.jit(trial)
 
@@ -211,7 +235,9 @@ def reference_report(
     """A hand-written policy over n_trials fresh starts (keys 0, 1, ...): per trial its control
     periods (reverses included, the env's `steps`), bumps, [M] formations as the learner would
     count them (one at the start, one after each bump and after every `timeout` actions since the
-    last, as the learner's sets time out) and whether it reached the goal; and their means.
+    last, as the learner's sets time out), the bumps that repeat the previous one
+    (`repeats_last_bump`) and whether it reached the goal; their means, and the share of all bumps
+    that repeat.
     `policy` "reactive" is `reference_action` on the learner's inputs; "waypoint" is
     `waypoint_action` on the true pose, round the box by `waypoint_corner`: not a policy the
     learner could express, but a floor for the formations and periods the task needs."""
@@ -220,12 +246,20 @@ def reference_report(
     reactive = policy == "reactive"  # the waypoint policy reads no IR: one compile for any
     trial = _reference_trial(int(timeout), float(ir_threshold) if reactive else 0.0, policy)
     rows = [jax.device_get(trial(jax.random.PRNGKey(k), params)) for k in range(n_trials)]
-    out = {k: [r[k].item() for r in rows] for k in ("periods", "bumps", "formations", "goal")}
-    for k in ("periods", "bumps", "formations", "goal"):
+    keys = ("periods", "bumps", "formations", "goal", "repeats")
+    out = {k: [r[k].item() for r in rows] for k in keys}
+    for k in keys:
         out[f"mean_{k}"] = float(np.mean(out[k]))
+    bumps = sum(out["bumps"])
+    out["repeat_share"] = sum(out["repeats"]) / bumps if bumps else float("nan")
     out.update(trials=n_trials, timeout=int(timeout), policy=policy)
     out["ir_threshold"] = float(ir_threshold) if reactive else None
     return out
+
+
+def pct_text(v) -> str:
+    """A share as a whole percentage, "n/a" for None or NaN (no bumps, say)."""
+    return "n/a" if v is None or not np.isfinite(v) else f"{v:.0%}"
 
 
 def reference_text(r: dict) -> str:
@@ -233,7 +267,8 @@ def reference_text(r: dict) -> str:
     print them."""
     return (
         f"{r['trials']} trials: {r['mean_formations']:.1f} [M] formations, "
-        f"{r['mean_bumps']:.1f} bumps, {r['mean_periods']:.0f} control periods, "
+        f"{r['mean_bumps']:.1f} bumps ({pct_text(r.get('repeat_share'))} repeating the last), "
+        f"{r['mean_periods']:.0f} control periods, "
         f"{r['mean_goal']:.0%} to the goal"
     )
 

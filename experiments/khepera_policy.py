@@ -16,7 +16,9 @@ shares (forward / left / right) and how often the action changes from one period
 the share of near periods where the learner turned as the reference would, turned the other way
 or drove on, and the share of free periods it drove forward; and the share of bumps that an IR
 reading above `--ir` announced in the `--warn` periods up to and including the one that bumped
-(a bump no reading announced cannot be avoided from these inputs). The paper describes its robot
+(a bump no reading announced cannot be avoided from these inputs), and the share of bumps that
+repeat the previous one (`khepera.repeats_last_bump`: reversed off a wall, the robot drove back
+into it). The paper describes its robot
 as turning "in response to IR sensors highly activating" with turns "interspersed within a
 majority of forward actions" (Sect. 9).
 
@@ -41,6 +43,7 @@ from envs.khepera import KheperaParams
 from envs.khepera.env import FORWARD, LEFT, RIGHT
 from experiments import khepera
 from experiments.common import format_table, require_at_least, write_json
+from experiments.khepera import pct_text
 from jaxlcs.config import TCS_MEMBRANES
 from jaxlcs.runner import Run
 
@@ -54,6 +57,7 @@ def _policy_record(before, after, out):
         "obs": before.obs,
         "action": after.action,
         "bump": after.end_set,
+        "xy": after.env_state.data.qpos[:2],  # where the step (and a bump's reverse) left it
         "formations": out.formations,
         "goal": out.goal,
     }
@@ -71,7 +75,11 @@ def trial_stats(record: dict, ir_threshold: float, warn: int) -> dict:
     ref = np.asarray(khepera.reference_action(obs, ir_threshold)) if rows else np.zeros(0, int)
     near = ref != FORWARD  # the rule turns exactly where an IR input reads above the threshold
     turn = action != FORWARD
-    warned = [near[max(0, b - warn + 1) : b + 1].any() for b in np.flatnonzero(bump)]
+    at = np.flatnonzero(bump)
+    warned = [near[max(0, b - warn + 1) : b + 1].any() for b in at]
+    xy = np.asarray(record["xy"], float)
+    pairs = zip(at[:-1], at[1:], strict=True)
+    repeats = [bool(khepera.repeats_last_bump(xy[b], b, xy[a], a)) for a, b in pairs]
     return {
         "trials": 1,
         "goal": int(bool(record["goal"][-1])),
@@ -88,6 +96,7 @@ def trial_stats(record: dict, ir_threshold: float, warn: int) -> dict:
         "free_forward": int((~near & ~turn).sum()),
         "bumps": int(bump.sum()),
         "bumps_warned": int(sum(warned)),
+        "bumps_repeated": int(sum(repeats)),
     }
 
 
@@ -113,6 +122,7 @@ def pooled(stats: list[dict]) -> dict:
         "near_forward_share": share("near_forward", "near"),
         "free_forward_share": share("free_forward", "free"),
         "bumps_warned_share": share("bumps_warned", "bumps"),
+        "bumps_repeated_share": share("bumps_repeated", "bumps"),
     }
 
 
@@ -129,10 +139,6 @@ def replay(run: Run, seed_index: int, n_trials: int, ir_threshold: float, warn: 
 def check_run(run: Run, path) -> None:
     if not isinstance(run.env_params, KheperaParams):
         raise ValueError(f"{path}: khepera_policy needs a Khepera run, got env {run.env_name!r}")
-
-
-def _pct(v: float) -> str:
-    return "n/a" if not np.isfinite(v) else f"{v:.0%}"
 
 
 def check_settings(trials: int, ir: float, warn: int, flags: bool = False) -> None:
@@ -195,23 +201,24 @@ def policy_report(
 def format_report(out: dict) -> str:
     """`policy_report` as text: a heading and one row per seed."""
     header = ["seed", "trials", "goal", "actions", "[M]", "bumps", "F/L/R", "changes"]
-    header += ["near", "near: as ref / other turn / on", "free: on", "bumps warned"]
+    header += ["near", "near: as ref / other turn / on", "free: on", "bumps warned", "repeated"]
     rows = [
         [
             str(r["seed"]),
             str(r["trials_done"]),
-            _pct(r["goal_share"]),
+            pct_text(r["goal_share"]),
             f"{r['mean_actions']:.0f}",
             f"{r['mean_formations']:.1f}",
             f"{r['mean_bumps']:.1f}",
-            "/".join(_pct(r[f"{a}_share"]) for a in ACTIONS),
-            _pct(r["change_rate"]),
-            _pct(r["near_share"]),
+            "/".join(pct_text(r[f"{a}_share"]) for a in ACTIONS),
+            pct_text(r["change_rate"]),
+            pct_text(r["near_share"]),
             " / ".join(
-                _pct(r[f"near_{k}_share"]) for k in ("as_reference", "other_turn", "forward")
+                pct_text(r[f"near_{k}_share"]) for k in ("as_reference", "other_turn", "forward")
             ),
-            _pct(r["free_forward_share"]),
-            _pct(r["bumps_warned_share"]),
+            pct_text(r["free_forward_share"]),
+            pct_text(r["bumps_warned_share"]),
+            pct_text(r["bumps_repeated_share"]),
         ]
         for r in out["seeds"]
     ]

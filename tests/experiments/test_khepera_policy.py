@@ -36,6 +36,10 @@ def _trial():
         "bump": np.array([0, 0, 0, 1, 0, 1, 1], bool),
         "formations": np.array([1, 1, 1, 1, 2, 2, 3]),
         "goal": np.array([0, 0, 0, 0, 0, 0, 1], bool),
+        # Where each step left the robot: the bump at row 5 lands 0.05 m from row 3's.
+        "xy": np.array(
+            [[0.4, 0.5], [0.45, 0.5], [0.5, 0.5], [0.5, 0.5], [0.52, 0.5], [0.55, 0.5], [0.6, 0.5]]
+        ),  # fmt: skip
     }
 
 
@@ -52,9 +56,23 @@ def test_trial_stats_count_what_the_learner_did_against_the_reference():
     # Bumps at rows 3 (IR near at row 3) and 5 (rows 4-5 free); row 6's is not counted.
     assert (s["bumps"], s["bumps_warned"]) == (2, 1)
     assert khepera_policy.trial_stats(_trial(), 0.05, warn=3)["bumps_warned"] == 2
+    # Row 5's bump is 2 actions and 0.05 m from row 3's: it repeats it. Moved 0.3 m, it does not.
+    assert s["bumps_repeated"] == 1
+    far = _trial()
+    far["xy"][5] = [0.8, 0.5]
+    assert khepera_policy.trial_stats(far, 0.05, warn=2)["bumps_repeated"] == 0
     # A higher threshold leaves only row 1 near.
     high = khepera_policy.trial_stats(_trial(), 0.25, warn=2)
     assert (high["near"], high["near_as_reference"], high["free_forward"]) == (1, 1, 3)
+
+
+def test_a_bump_repeats_the_last_when_near_it_and_soon_after():
+    d, n = khepera.REPEAT_DISTANCE, khepera.REPEAT_ACTIONS
+    last = np.array([0.5, -0.2])
+    assert khepera.repeats_last_bump(last + [0.9 * d, 0], 10 + n, last, 10)
+    assert not khepera.repeats_last_bump(last + [0.9 * d, 0], 11 + n, last, 10)  # too late
+    assert not khepera.repeats_last_bump(last + [0, 1.1 * d], 20, last, 10)  # too far
+    assert not khepera.repeats_last_bump(last, 20, last, -1)  # no bump before
 
 
 def test_pooled_sums_trials_and_builds_shares():
@@ -67,6 +85,7 @@ def test_pooled_sums_trials_and_builds_shares():
     assert p["near_as_reference_share"] == pytest.approx(1 / 3)
     assert p["free_forward_share"] == pytest.approx(2 / 3)
     assert p["bumps_warned_share"] == pytest.approx(0.5)
+    assert p["bumps_repeated_share"] == pytest.approx(0.5)
     free = _trial()
     free["obs"][:] = 0.0
     assert np.isnan(khepera_policy.pooled([khepera_policy.trial_stats(free, 0.05, 2)])[

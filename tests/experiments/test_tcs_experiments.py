@@ -334,3 +334,8 @@ def test_khepera_reference_reaches_the_goal_and_counts_formations_as_the_learner
     assert r["goal"] == [True]
     # At least the start's [M] and one per bump but a bump on the last step (which forms none).
     assert bumps <= formations <= 1 + bumps + periods // 200 and formations >= 1
+    # Bumps after the first can repeat the one before (`repeats_last_bump`); none can be the first.
+    (repeats,) = r["repeats"]
+    assert 0 <= repeats <= max(bumps - 1, 0)
+    if bumps:
+        assert r["repeat_share"] == pytest.approx(repeats / bumps)
