@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.metadata
 import json
 import os
 import platform
@@ -13,6 +14,15 @@ from pathlib import Path
 
 import jax
 import numpy as np
+
+VERSIONED = ("jaxlib", "numpy", "flax", "mujoco", "mujoco-mjx")
+
+
+def _version(package: str) -> str | None:
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return None
 
 
 def machine_info() -> dict:
@@ -33,6 +43,9 @@ def machine_info() -> dict:
         "python": sys.version.split()[0],
         "jax": jax.__version__,
         "jax_backend": jax.default_backend(),
+        # The Khepera arena's contact dynamics amplify float differences, so its trials after the
+        # first differ between MuJoCo builds: record the versions beside the figures.
+        "versions": {name: _version(name) for name in VERSIONED},
         "command": " ".join(["python -m", _module_name()] + sys.argv[1:]),
     }
 

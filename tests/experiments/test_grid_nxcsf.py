@@ -1,6 +1,7 @@
 """The Table 1 script end to end on a tiny profile: files, table, skip-on-rerun, resume."""
 
 import dataclasses
+import importlib.metadata
 import json
 
 import numpy as np
@@ -29,6 +30,10 @@ def test_tiny_run_writes_summary_and_curves_then_skips(tmp_path, capsys):
         assert not (out / f"{net}.ckpt").exists()
     text = capsys.readouterr().out
     assert "stability" in text and "macroclassifiers" in text
+    # The machine and the library versions the figures came from.
+    versions = summary["machine"]["versions"]
+    assert versions["mujoco"] == importlib.metadata.version("mujoco")
+    assert versions["jaxlib"] == importlib.metadata.version("jaxlib")
     grid_nxcsf.main([*TINY, "--out", str(out)])
     assert "finished earlier, skipping" in capsys.readouterr().out
 
