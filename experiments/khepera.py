@@ -28,8 +28,11 @@ the others' configurations named by suffix, e.g. snn-memreset with trajectory-sn
 paper runs only the spiking one here; its config is "mlp", its picture trajectory-mlp.png).
 `--reference K` also runs a hand-written reactive rule for K trials (`reference_action`: forward,
 turning away from the side whose IR reads above 0.05) as a yardstick for the learnt formations,
-and a waypoint policy that reads the true pose and steers round the box (`waypoint_action`: not
-a policy the learner could express, but a floor for the formations and periods the task needs).
+a waypoint policy that reads the true pose and steers round the box (`waypoint_action`: not
+a policy the learner could express, but a floor for the formations and periods the task needs),
+and the reactive rule with a turn for 10 actions after each bump (`policy="bump-turn"`: what
+answering a bump is worth; the learner sees a bump only as the new [M] it forms), saved as
+`reference`, `waypoint` and `bump_turn` (`reference_reports`).
 """
 
 from __future__ import annotations
@@ -159,7 +162,18 @@ WAYPOINT_TOLERANCE = 0.15
 WAYPOINT_CORNER = 0.75
 WAYPOINT_GOAL = (0.9, 0.9)
 WAYPOINT_REACHED = 0.1  # m from the corner that counts as passing it
-REFERENCE_POLICIES = ("reactive", "waypoint")
+REFERENCE_POLICIES = ("reactive", "waypoint", "bump-turn")
+#: The bump-turn policy's turn after a bump, in actions (about 26 deg at the turn's rate).
+BUMP_TURN_ACTIONS = 10
+#: `reference_reports`: the key each policy is saved under, and what the scripts print for it.
+REFERENCE_KEYS = {
+    "reference": ("reactive", "reference rule (forward, turn away from IR > {ir:g})"),
+    "waypoint": (
+        "waypoint",
+        "waypoint floor (reads the true pose, round the box: not a sensor policy)",
+    ),  # fmt: skip
+    "bump_turn": ("bump-turn", "reference rule plus a turn for {turn} actions after each bump"),
+}
 
 
 def waypoint_corner(pose: jax.Array) -> jax.Array:
@@ -178,6 +192,12 @@ def waypoint_action(pose: jax.Array, target: jax.Array) -> jax.Array:
     return jnp.where(jnp.abs(err) > WAYPOINT_TOLERANCE, turn, FORWARD).astype(jnp.int32)
 
 
+def bump_turn(bumpers: jax.Array) -> jax.Array:
+    """The bump-turn policy's turn after a bump, from the bumpers [B1 front-left, B2
+    front-right]: left (away) after B2 alone, right otherwise (B1, or both: head-on)."""
+    return jnp.where(bumpers[1] & ~bumpers[0], LEFT, RIGHT).astype(jnp.int32)
+
+
 @functools.cache
 def _reference_trial(timeout: int, ir_threshold: float, policy: str):
     env, _ = envs.make(ENV)
@@ -189,7 +209,7 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
         corner = waypoint_corner(sensors.pose_of(state.data.qpos))
 
         def body(c):
-            obs, state, _, key, periods, bumps, formations, t_i, goal, passed, last = c
+            obs, state, _, key, periods, bumps, formations, t_i, goal, passed, last, after = c
             key, k = jax.random.split(key)
             if policy == "waypoint":
                 pose = sensors.pose_of(state.data.qpos)
@@ -197,7 +217,15 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
                 action = waypoint_action(pose, jnp.where(passed, goal_point, corner))
             else:
                 action = reference_action(obs, ir_threshold)
+            turns_left, turn = after
+            if policy == "bump-turn":
+                action = jnp.where(turns_left > 0, turn, action)
             obs, state, _, done, info = env.step(k, state, action, params)
+            bump = info["bump"]
+            after = (
+                jnp.where(bump, BUMP_TURN_ACTIONS, jnp.maximum(turns_left - 1, 0)),
+                jnp.where(bump, bump_turn(info["bumpers"]), turn),
+            )
             t_i = t_i + 1
             drop = info["bump"] | (t_i >= timeout)
             formations = formations + (drop & ~done)
@@ -212,12 +240,13 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
                 repeats + repeat,
             )
             return (obs, state, done, key, info["steps"], bumps + info["bump"], formations, t_i,
-                    info["goal"], passed, last)  # fmt: skip
+                    info["goal"], passed, last, after)  # fmt: skip
 
         zero = jnp.asarray(0)
         false = jnp.asarray(False)
         last = (zero, jnp.zeros(2), jnp.asarray(-1), zero)  # action, last bump's xy and action
-        init = (obs, state, false, key, zero, zero, jnp.asarray(1), zero, false, false, last)
+        after = (zero, jnp.asarray(LEFT))  # bump-turn: actions still to turn, and which way
+        init = (obs, state, false, key, zero, zero, jnp.asarray(1), zero, false, false, last, after)
         c = jax.lax.while_loop(lambda c: ~c[2], body, init)
         return {"periods": c[4], "bumps": c[5], "formations": c[6], "goal": c[8],
                 "repeats": c[10][3]}  # fmt: skip
@@ -240,10 +269,14 @@ def reference_report(
     that repeat.
     `policy` "reactive" is `reference_action` on the learner's inputs; "waypoint" is
     `waypoint_action` on the true pose, round the box by `waypoint_corner`: not a policy the
-    learner could express, but a floor for the formations and periods the task needs."""
+    learner could express, but a floor for the formations and periods the task needs;
+    "bump-turn" is `reference_action` except for the `BUMP_TURN_ACTIONS` actions after each bump,
+    when it turns away from the bumper that fired (`bump_turn`). The bumpers are not among the
+    learner's inputs; what a learner sees of a bump is the new [M] it forms, whose set could turn
+    for a while as this one does. So it measures what answering a bump is worth."""
     if policy not in REFERENCE_POLICIES:
         raise ValueError(f"policy must be one of {REFERENCE_POLICIES}, got {policy!r}")
-    reactive = policy == "reactive"  # the waypoint policy reads no IR: one compile for any
+    reactive = policy != "waypoint"  # the waypoint policy reads no IR: one compile for any
     trial = _reference_trial(int(timeout), float(ir_threshold) if reactive else 0.0, policy)
     rows = [jax.device_get(trial(jax.random.PRNGKey(k), params)) for k in range(n_trials)]
     keys = ("periods", "bumps", "formations", "goal", "repeats")
@@ -255,6 +288,24 @@ def reference_report(
     out.update(trials=n_trials, timeout=int(timeout), policy=policy)
     out["ir_threshold"] = float(ir_threshold) if reactive else None
     return out
+
+
+def reference_reports(params: KheperaParams, n_trials: int, timeout: int, ir_threshold) -> dict:
+    """Every `REFERENCE_KEYS` policy's `reference_report` over the same starts, by key; what
+    `--reference K` here and in `experiments.khepera_policy` runs and saves."""
+    return {
+        key: reference_report(params, n_trials, timeout, ir_threshold, policy)
+        for key, (policy, _) in REFERENCE_KEYS.items()
+    }
+
+
+def reference_lines(reports: dict) -> list[str]:
+    """One printed line per `reference_reports` entry: what the policy is, then its means."""
+    lines = []
+    for key, r in reports.items():
+        what = REFERENCE_KEYS[key][1].format(ir=r["ir_threshold"], turn=BUMP_TURN_ACTIONS)
+        lines.append(f"{what}, {reference_text(r)}")
+    return lines
 
 
 def pct_text(v) -> str:
@@ -350,9 +401,10 @@ def parser():
         "--reference",
         type=int,
         default=0,
-        help="also run the hand-written reference policy (`reference_action`) and the waypoint "
-        "floor (`waypoint_action`) for this many trials each (default 0: skip) and record their "
-        "periods, bumps, [M] formations and goal shares",
+        help="also run the hand-written reference policy (`reference_action`), the waypoint "
+        "floor (`waypoint_action`) and the reference with a turn after each bump for this many "
+        "trials each (default 0: skip) and record their periods, bumps, [M] formations and goal "
+        "shares",
     )
     return ap
 
@@ -392,22 +444,16 @@ def main(argv: list[str] | None = None) -> dict:
     names = [s.name for s in specs]
     summary = driver.run_profile("khepera", args, PROFILES, specs, names, PAPER)
     out = driver.results_folder("khepera", args, name)
-    ref = floor = None
+    refs = {}
     if args.reference:
         params, timeout = specs[0].env_params, specs[0].config.timeout
-        ref = reference_report(params, args.reference, timeout)
-        floor = reference_report(params, args.reference, timeout, policy="waypoint")
-        for text, r in (
-            (f"reference policy (forward, turn away from IR > {ref['ir_threshold']:g})", ref),
-            ("waypoint floor (reads the true pose, round the box: not a sensor policy)", floor),
-        ):
-            print(f"{text}, {reference_text(r)}")
+        refs = reference_reports(params, args.reference, timeout, REFERENCE_IR)
+        print("\n".join(reference_lines(refs)))
     for config_name in names:
         entry = summary["configs"][config_name]
         entry["switches"] = switch_shares(entry["counters"])
         report_extras(config_name, entry)
-        if ref is not None:  # the same env and timeout for every configuration
-            entry["reference"], entry["waypoint"] = ref, floor
+        entry.update(refs)  # the same env and timeout for every configuration
         final_ckpt = out / f"{config_name}.final.ckpt"
         if final_ckpt.exists():
             run = Run.load(final_ckpt)

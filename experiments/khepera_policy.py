@@ -24,11 +24,11 @@ majority of forward actions" (Sect. 9).
 
 `--membranes reset` replays the same population with fresh membranes at every evaluation (the
 `tcs_membranes` ablation; `Run.load`'s config_changes), to show what the carried spiking state
-does to the actions. `--reference` also runs the reference rule and the waypoint floor
-(`khepera.waypoint_action`, which reads the true pose) from as many fresh starts, in the run's
-arena and timeout. A trial's last row is left out of the action figures: `Run.play`'s state
-after it is the next trial's start. Prints a table and writes the figures as JSON (default:
-<checkpoint>.policy.json).
+does to the actions. `--reference` also runs the reference rule, the waypoint floor
+(`khepera.waypoint_action`, which reads the true pose) and the rule with a turn after each bump
+(`khepera.reference_reports`) from as many fresh starts, in the run's arena and timeout. A
+trial's last row is left out of the action figures: `Run.play`'s state after it is the next
+trial's start. Prints a table and writes the figures as JSON (default: <checkpoint>.policy.json).
 """
 
 from __future__ import annotations
@@ -163,8 +163,8 @@ def policy_report(
 ) -> dict:
     """Every seed's `replay` of a Khepera checkpoint (membranes as the run had them, or
     `membranes` "persist" / "reset"), with the settings: what `main` prints and saves. With
-    `reference`, also the reference rule and the waypoint floor over `trials` fresh starts in
-    the run's arena and timeout (`khepera.reference_report`)."""
+    `reference`, also the reference rule, the waypoint floor and the bump-turn rule over `trials`
+    fresh starts in the run's arena and timeout (`khepera.reference_reports`)."""
     check_settings(trials, ir, warn)
     if not Path(checkpoint).is_file():
         raise ValueError(f"checkpoint {checkpoint} does not exist")
@@ -191,10 +191,7 @@ def policy_report(
         "seeds": seeds,
     }
     if reference:
-        out["reference"] = khepera.reference_report(run.env_params, trials, run.config.timeout, ir)
-        out["waypoint"] = khepera.reference_report(
-            run.env_params, trials, run.config.timeout, policy="waypoint"
-        )
+        out.update(khepera.reference_reports(run.env_params, trials, run.config.timeout, ir))
     return out
 
 
@@ -227,9 +224,9 @@ def format_report(out: dict) -> str:
         f"{out['membranes']}\ngreedy policy over {out['trials']} replayed trials per seed (near: "
         f"IR > {out['ir']}):\n{format_table(header, rows)}"
     )
-    for key, what in (("reference", "reference rule"), ("waypoint", "waypoint floor (true pose)")):
-        if key in out:
-            text += f"\n{what}, fresh starts, {khepera.reference_text(out[key])}"
+    refs = {k: out[k] for k in khepera.REFERENCE_KEYS if k in out}
+    for line in khepera.reference_lines(refs):
+        text += f"\nfresh starts, {line}"
     return text
 
 
@@ -244,8 +241,8 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument(
         "--reference",
         action="store_true",
-        help="also run the reference rule and the waypoint floor (reads the true pose) for "
-        "--trials fresh starts each (their own trials)",
+        help="also run the reference rule, the waypoint floor (reads the true pose) and the rule "
+        "with a turn after each bump for --trials fresh starts each (their own trials)",
     )
     ap.add_argument(
         "--membranes",

@@ -142,3 +142,4 @@ def test_replay_of_a_tiny_run_matches_its_greedy_trajectory(tmp_path):
     floor = saved["waypoint"]
     assert floor["policy"] == "waypoint" and floor["timeout"] == run.config.timeout
     assert max(floor["periods"]) <= 60 + run.env_params.reverse_max_steps
+    assert saved["bump_turn"]["policy"] == "bump-turn" and saved["bump_turn"]["trials"] == 2

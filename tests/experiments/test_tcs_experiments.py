@@ -235,6 +235,9 @@ def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
     assert floor["policy"] == "waypoint" and ref["policy"] == "reactive"
     assert floor["trials"] == 2 and max(floor["periods"]) <= cap
     assert floor["ir_threshold"] is None and ref["ir_threshold"] == khepera.REFERENCE_IR
+    turn = entry["bump_turn"]  # the rule with a turn after each bump, same starts
+    assert turn["policy"] == "bump-turn" and turn["ir_threshold"] == khepera.REFERENCE_IR
+    assert turn["trials"] == 2 and max(turn["periods"]) <= cap
     assert set(entry["switches"]) == {
         f"{p}{k}"
         for p in ("", "exploit_")
@@ -302,6 +305,12 @@ def test_khepera_waypoint_policy_steers_for_its_target_round_the_box():
     assert c > 0.4 + 0.035  # clear of the box's corner by more than the body's radius
     with pytest.raises(ValueError, match="policy must be one of"):
         khepera.reference_report(KheperaParams(), 1, policy="oracle")
+
+
+def test_bump_turn_turns_away_from_the_bumper_that_fired():
+    # [B1 front-left, B2 front-right]: away from B2 is left; from B1, or head-on, right.
+    got = [int(khepera.bump_turn(np.array(b))) for b in ([0, 1], [1, 0], [1, 1])]
+    assert got == [LEFT, RIGHT, RIGHT]
 
 
 @pytest.mark.slow
