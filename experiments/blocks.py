@@ -159,6 +159,8 @@ def seed_blocks(
 def _fmt(value, digits: int = 4) -> str:
     if value is None or (isinstance(value, float) and not np.isfinite(value)):
         return "-"
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))  # counts (macroclassifiers) in full, not as 1.305e+04
     return f"{value:.{digits}g}" if isinstance(value, float) else str(value)
 
 

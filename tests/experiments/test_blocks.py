@@ -63,6 +63,7 @@ def test_blocks_of_a_finished_tcs_run_and_of_its_checkpoint(tmp_path, capsys):
     got = blocks.main([str(out), "--every", "3", "--within", "2", "--json", str(tmp_path / "b")])
     text = capsys.readouterr().out
     assert "seed 0: 2 blocks" in text and "goal within 2 [M]" in text
+    assert blocks._fmt(13050.0) == "13050" and blocks._fmt(0.12345) == "0.1235"
     with np.load(out / "mlp_curves.npz") as f:
         arrays = dict(f)
     for i, seed in enumerate((0, 1)):
