@@ -171,7 +171,7 @@ REFERENCE_KEYS = {
     "waypoint": (
         "waypoint",
         "waypoint floor (reads the true pose, round the box: not a sensor policy)",
-    ),  # fmt: skip
+    ),
     "bump_turn": ("bump-turn", "reference rule plus a turn for {turn} actions after each bump"),
 }
 
@@ -232,19 +232,16 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
             t_i = jnp.where(drop, 0, t_i)
             t, last_xy, last_t, repeats = last
             xy = info["pose"][:2]
-            repeat = info["bump"] & repeats_last_bump(xy, t, last_xy, last_t)
-            last = (
-                t + 1,
-                jnp.where(info["bump"], xy, last_xy),
-                jnp.where(info["bump"], t, last_t),
-                repeats + repeat,
-            )
+            repeat = bump & repeats_last_bump(xy, t, last_xy, last_t)
+            last_xy, last_t = jnp.where(bump, xy, last_xy), jnp.where(bump, t, last_t)
+            last = (t + 1, last_xy, last_t, repeats + repeat)
             return (obs, state, done, key, info["steps"], bumps + info["bump"], formations, t_i,
                     info["goal"], passed, last, after)  # fmt: skip
 
         zero = jnp.asarray(0)
         false = jnp.asarray(False)
-        last = (zero, jnp.zeros(2), jnp.asarray(-1), zero)  # action, last bump's xy and action
+        # Actions so far, the last bump's (x, y) and action (-1: none yet), repeated bumps.
+        last = (zero, jnp.zeros(2), jnp.asarray(-1), zero)
         after = (zero, jnp.asarray(LEFT))  # bump-turn: actions still to turn, and which way
         init = (obs, state, false, key, zero, zero, jnp.asarray(1), zero, false, false, last, after)
         c = jax.lax.while_loop(lambda c: ~c[2], body, init)
@@ -276,8 +273,8 @@ def reference_report(
     for a while as this one does. So it measures what answering a bump is worth."""
     if policy not in REFERENCE_POLICIES:
         raise ValueError(f"policy must be one of {REFERENCE_POLICIES}, got {policy!r}")
-    reactive = policy != "waypoint"  # the waypoint policy reads no IR: one compile for any
-    trial = _reference_trial(int(timeout), float(ir_threshold) if reactive else 0.0, policy)
+    reads_ir = policy != "waypoint"  # the waypoint policy reads no IR: one compile for any
+    trial = _reference_trial(int(timeout), float(ir_threshold) if reads_ir else 0.0, policy)
     rows = [jax.device_get(trial(jax.random.PRNGKey(k), params)) for k in range(n_trials)]
     keys = ("periods", "bumps", "formations", "goal", "repeats")
     out = {k: [r[k].item() for r in rows] for k in keys}
@@ -286,7 +283,7 @@ def reference_report(
     bumps = sum(out["bumps"])
     out["repeat_share"] = sum(out["repeats"]) / bumps if bumps else float("nan")
     out.update(trials=n_trials, timeout=int(timeout), policy=policy)
-    out["ir_threshold"] = float(ir_threshold) if reactive else None
+    out["ir_threshold"] = float(ir_threshold) if reads_ir else None
     return out
 
 
