@@ -1,13 +1,13 @@
 """experiments.blocks: a run's learning curve per block of exploit trials and probes."""
 
 import json
+import pickle
 
 import numpy as np
 import pytest
 
 from experiments import blocks, grid_tcs
 from jaxlcs import tcs
-from jaxlcs.runner import Run
 
 TINY = ["--trials", "8", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
 
@@ -56,9 +56,16 @@ def test_blocks_of_hand_made_curves():
         blocks.seed_blocks(curves, 0)
 
 
-def test_blocks_of_a_finished_tcs_run_and_of_its_checkpoint(tmp_path, capsys):
-    out = tmp_path / "tcs"
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A tiny finished grid TCS run (2 seeds): curves, summary and final checkpoint."""
+    out = tmp_path_factory.mktemp("blocks") / "tcs"
     grid_tcs.main([*TINY, "--net", "mlp", "--out", str(out)])
+    return out
+
+
+def test_blocks_of_a_finished_tcs_run_and_of_its_checkpoint(finished, tmp_path, capsys):
+    out = finished
     capsys.readouterr()
     got = blocks.main([str(out), "--every", "3", "--within", "2", "--json", str(tmp_path / "b")])
     text = capsys.readouterr().out
@@ -84,19 +91,18 @@ def test_blocks_of_a_finished_tcs_run_and_of_its_checkpoint(tmp_path, capsys):
     np.testing.assert_equal(again["seeds"], got["seeds"])
 
 
-def test_blocks_of_a_stopped_run_and_refusals(tmp_path):
-    config = grid_tcs.make_config("mlp", 60, 4)
-    run = Run(grid_tcs.ENV, config, seeds=[3], n_trials=40, record_every=2)
-    while run.ee_done.min() < 6:
-        run.step()
-    run.save(tmp_path / "mlp.ckpt")
+def test_blocks_of_a_running_folder_and_refusals(finished, tmp_path):
+    """A folder that holds only a running configuration's `<name>.ckpt` is read from it."""
+    (tmp_path / "mlp.ckpt").write_bytes((finished / "mlp.final.ckpt").read_bytes())
     got = blocks.main([str(tmp_path), "--every", "2"])
-    c = run.curves[0]
-    rows = got["seeds"]["3"]
-    assert sum(r["exploit_trials"][1] - r["exploit_trials"][0] for r in rows) == len(
-        c["exploit_steps"]
+    assert got["source"] == str(tmp_path / "mlp.ckpt")
+    with np.load(finished / "mlp_curves.npz") as f:
+        steps = f["exploit_steps"]
+    rows = got["seeds"]["1"]
+    assert [r["exploit_trials"] for r in rows] == [[0, 2], [2, 4]]
+    assert [r["steps_mean"] for r in rows] == pytest.approx(
+        [steps[1, :2].mean(), steps[1, 2:].mean()]
     )
-    assert rows[0]["steps_mean"] == pytest.approx(np.mean(c["exploit_steps"][:2]))
     with pytest.raises(ValueError, match="does not exist"):
         blocks.main([str(tmp_path / "none.ckpt")])
     with pytest.raises(ValueError, match="does not exist"):
@@ -109,6 +115,9 @@ def test_blocks_of_a_stopped_run_and_refusals(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ValueError, match="holds no curves"):
         blocks.main([str(tmp_path / "empty")])
+    (tmp_path / "bad.ckpt").write_bytes(pickle.dumps({"curves": []}))
+    with pytest.raises(ValueError, match="is not a jaxlcs.runner.Run checkpoint"):
+        blocks.main([str(tmp_path / "bad.ckpt")])
     with pytest.raises(ValueError, match="--every must be >= 1"):
         blocks.main([f"{tmp_path}:mlp", "--every", "0"])
     with pytest.raises(ValueError, match="--within must be >= 1"):
