@@ -203,7 +203,7 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
     env, _ = envs.make(ENV)
     goal_point = jnp.asarray(WAYPOINT_GOAL)
 
-    def trial(key, params):
+    def trial(key, params, turn_actions):
         key, k0 = jax.random.split(key)
         obs, state = env.reset(k0, params)
         corner = waypoint_corner(sensors.pose_of(state.data.qpos))
@@ -223,7 +223,7 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
             obs, state, _, done, info = env.step(k, state, action, params)
             bump = info["bump"]
             after = (
-                jnp.where(bump, BUMP_TURN_ACTIONS, jnp.maximum(turns_left - 1, 0)),
+                jnp.where(bump, turn_actions, jnp.maximum(turns_left - 1, 0)),
                 jnp.where(bump, bump_turn(info["bumpers"]), turn),
             )
             t_i = t_i + 1
@@ -257,6 +257,7 @@ def reference_report(
     timeout: int = TIMEOUT,
     ir_threshold=REFERENCE_IR,
     policy: str = "reactive",
+    turn_actions: int = BUMP_TURN_ACTIONS,
 ) -> dict:
     """A hand-written policy over n_trials fresh starts (keys 0, 1, ...): per trial its control
     periods (reverses included, the env's `steps`), bumps, [M] formations as the learner would
@@ -267,15 +268,18 @@ def reference_report(
     `policy` "reactive" is `reference_action` on the learner's inputs; "waypoint" is
     `waypoint_action` on the true pose, round the box by `waypoint_corner`: not a policy the
     learner could express, but a floor for the formations and periods the task needs;
-    "bump-turn" is `reference_action` except for the `BUMP_TURN_ACTIONS` actions after each bump,
-    when it turns away from the bumper that fired (`bump_turn`). The bumpers are not among the
-    learner's inputs; what a learner sees of a bump is the new [M] it forms, whose set could turn
-    for a while as this one does. So it measures what answering a bump is worth."""
+    "bump-turn" is `reference_action` except for the `turn_actions` actions after each bump
+    (default `BUMP_TURN_ACTIONS`), when it turns away from the bumper that fired (`bump_turn`).
+    The bumpers are not among the learner's inputs; what a learner sees of a bump is the new [M]
+    it forms, whose set could turn for a while as this one does. So it measures what answering a
+    bump is worth."""
     if policy not in REFERENCE_POLICIES:
         raise ValueError(f"policy must be one of {REFERENCE_POLICIES}, got {policy!r}")
+    require_at_least("turn_actions", turn_actions, 1)
     reads_ir = policy != "waypoint"  # the waypoint policy reads no IR: one compile for any
     trial = _reference_trial(int(timeout), float(ir_threshold) if reads_ir else 0.0, policy)
-    rows = [jax.device_get(trial(jax.random.PRNGKey(k), params)) for k in range(n_trials)]
+    turns = jnp.asarray(int(turn_actions))  # traced: one compile for every length
+    rows = [jax.device_get(trial(jax.random.PRNGKey(k), params, turns)) for k in range(n_trials)]
     keys = ("periods", "bumps", "formations", "goal", "repeats")
     out = {k: [r[k].item() for r in rows] for k in keys}
     for k in keys:
@@ -284,6 +288,7 @@ def reference_report(
     out["repeat_share"] = sum(out["repeats"]) / bumps if bumps else float("nan")
     out.update(trials=n_trials, timeout=int(timeout), policy=policy)
     out["ir_threshold"] = float(ir_threshold) if reads_ir else None
+    out["turn_actions"] = int(turn_actions) if policy == "bump-turn" else None
     return out
 
 
@@ -300,7 +305,7 @@ def reference_lines(reports: dict) -> list[str]:
     """One printed line per `reference_reports` entry: what the policy is, then its means."""
     lines = []
     for key, r in reports.items():
-        what = REFERENCE_KEYS[key][1].format(ir=r["ir_threshold"], turn=BUMP_TURN_ACTIONS)
+        what = REFERENCE_KEYS[key][1].format(ir=r["ir_threshold"], turn=r.get("turn_actions"))
         lines.append(f"{what}, {reference_text(r)}")
     return lines
 

@@ -238,6 +238,7 @@ def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
     turn = entry["bump_turn"]  # the rule with a turn after each bump, same starts
     assert turn["policy"] == "bump-turn" and turn["ir_threshold"] == khepera.REFERENCE_IR
     assert turn["trials"] == 2 and max(turn["periods"]) <= cap
+    assert turn["turn_actions"] == khepera.BUMP_TURN_ACTIONS and ref["turn_actions"] is None
     assert set(entry["switches"]) == {
         f"{p}{k}"
         for p in ("", "exploit_")
@@ -305,6 +306,8 @@ def test_khepera_waypoint_policy_steers_for_its_target_round_the_box():
     assert c > 0.4 + 0.035  # clear of the box's corner by more than the body's radius
     with pytest.raises(ValueError, match="policy must be one of"):
         khepera.reference_report(KheperaParams(), 1, policy="oracle")
+    with pytest.raises(ValueError, match="turn_actions must be >= 1"):
+        khepera.reference_report(KheperaParams(), 1, policy="bump-turn", turn_actions=0)
 
 
 def test_bump_turn_turns_away_from_the_bumper_that_fired():
