@@ -28,13 +28,19 @@ writes the rows to a file.
 from __future__ import annotations
 
 import argparse
-import pickle
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from experiments.common import config_name, format_table, read_json, require_at_least, write_json
+from experiments.common import (
+    config_name,
+    format_table,
+    read_checkpoint,
+    read_json,
+    require_at_least,
+    write_json,
+)
 from jaxlcs import metrics
 
 STATE_COLUMNS = ("mu", "connected", "macroclassifiers")
@@ -47,10 +53,7 @@ def _tcs_timeout(config) -> int | None:
 
 
 def _checkpoint(path: Path) -> tuple[list[dict], list[int], int | None]:
-    with open(path, "rb") as f:
-        blob = pickle.load(f)
-    if not isinstance(blob, dict) or not {"curves", "seeds", "config"} <= set(blob):
-        raise ValueError(f"{path} is not a jaxlcs.runner.Run checkpoint")
+    blob = read_checkpoint(path)
     curves = [{k: np.asarray(v) for k, v in c.items()} for c in blob["curves"]]
     return curves, [int(s) for s in blob["seeds"]], _tcs_timeout(blob["config"])
 
@@ -66,37 +69,37 @@ def load(arg: str) -> dict:
     "timeout": the TCS timeout or None} for one argument; a `ValueError` says what is missing."""
     if arg.endswith(".ckpt"):
         path = Path(arg)
-        if not path.is_file():
-            raise ValueError(f"checkpoint {path} does not exist")
-        curves, seeds, timeout = _checkpoint(path)
         name = path.name.removesuffix(".ckpt").removesuffix(".final")
-        return {"label": arg, "name": name, "seeds": seeds, "curves": curves,
-                "source": str(path), "timeout": timeout}  # fmt: skip
-    folder, _, name = arg.partition(":")
-    folder = Path(folder)
+    else:
+        folder, _, name = arg.partition(":")
+        name, path = _folder_source(Path(folder), name)
+    if path.name.endswith("_curves.npz"):
+        with np.load(path) as f:
+            arrays = dict(f)
+        n_seeds = len(next(iter(arrays.values())))
+        curves = [{k: v[i] for k, v in arrays.items()} for i in range(n_seeds)]
+        entry = read_json(path.parent / "summary.json").get("configs", {}).get(name, {})
+        seeds = [int(s) for s in entry.get("seeds", range(n_seeds))]
+        timeout = _tcs_timeout(entry["config"]) if "config" in entry else None
+    else:
+        curves, seeds, timeout = _checkpoint(path)
+    return {"label": arg, "name": name, "seeds": seeds, "curves": curves, "source": str(path),
+            "timeout": timeout}  # fmt: skip
+
+
+def _folder_source(folder: Path, name: str) -> tuple[str, Path]:
+    """The configuration a `FOLDER[:NAME]` argument names, and what it reads: the configuration's
+    curves when it finished, else its running (or final) checkpoint."""
     if not folder.is_dir():
         raise ValueError(f"results folder {folder} does not exist")
     names = _names(folder)
     if not names:
         raise ValueError(f"{folder} holds no curves (*_curves.npz) and no checkpoint (*.ckpt)")
     name = config_name(folder, name, names)
-    curves_path = folder / f"{name}_curves.npz"
-    if curves_path.exists():
-        with np.load(curves_path) as f:
-            arrays = dict(f)
-        n_seeds = len(next(iter(arrays.values())))
-        curves = [{k: v[i] for k, v in arrays.items()} for i in range(n_seeds)]
-        entry = read_json(folder / "summary.json").get("configs", {}).get(name, {})
-        seeds = [int(s) for s in entry.get("seeds", range(n_seeds))]
-        timeout = _tcs_timeout(entry["config"]) if "config" in entry else None
-        return {"label": arg, "name": name, "seeds": seeds, "curves": curves,
-                "source": str(curves_path), "timeout": timeout}  # fmt: skip
-    for ckpt in (folder / f"{name}.ckpt", folder / f"{name}.final.ckpt"):
-        if ckpt.is_file():
-            curves, seeds, timeout = _checkpoint(ckpt)
-            return {"label": arg, "name": name, "seeds": seeds, "curves": curves,
-                    "source": str(ckpt), "timeout": timeout}  # fmt: skip
-    raise ValueError(f"{folder} has neither {curves_path.name} nor {name}.ckpt")
+    for path in (folder / f"{name}_curves.npz", folder / f"{name}.ckpt"):
+        if path.is_file():
+            return name, path
+    return name, folder / f"{name}.final.ckpt"  # `_names` found one of the three
 
 
 def _spans(n: int, every: int) -> list[tuple[int, int]]:

@@ -7,6 +7,7 @@ import dataclasses
 import importlib.metadata
 import json
 import os
+import pickle
 import platform
 import sys
 from collections.abc import Sequence
@@ -94,6 +95,19 @@ def require_at_least(name: str, value: int, lo: int) -> None:
 def read_json(path: str | os.PathLike) -> dict:
     path = Path(path)
     return json.loads(path.read_text()) if path.exists() else {}
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    """The dict a `jaxlcs.runner.Run` checkpoint holds (`Run.save`), read without rebuilding the
+    run; a `ValueError` for a missing file or one that is not such a checkpoint."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"checkpoint {path} does not exist")
+    with open(path, "rb") as f:
+        blob = pickle.load(f)
+    if not isinstance(blob, dict) or not {"curves", "seeds", "config"} <= set(blob):
+        raise ValueError(f"{path} is not a jaxlcs.runner.Run checkpoint")
+    return blob
 
 
 def config_name(folder: Path, name: str, names: Sequence[str]) -> str:

@@ -29,14 +29,20 @@ table says what the comparison is of. `--json PATH` also writes it all to a file
 from __future__ import annotations
 
 import argparse
-import pickle
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from experiments import driver
-from experiments.common import config_name, format_table, mean_std_text, read_json, write_json
+from experiments.common import (
+    config_name,
+    format_table,
+    mean_std_text,
+    read_checkpoint,
+    read_json,
+    write_json,
+)
 from jaxlcs import metrics
 
 PROBE_COLUMNS = (
@@ -76,10 +82,7 @@ def formations_column(curves: list[dict], timeout: int, tcs: bool) -> np.ndarray
 
 def checkpoint_entry(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
     """A summary-like entry and the per-seed columns of a run's checkpoint, so far."""
-    with open(path, "rb") as f:
-        blob = pickle.load(f)
-    if not isinstance(blob, dict) or "curves" not in blob or "config" not in blob:
-        raise ValueError(f"{path} is not a jaxlcs.runner.Run checkpoint")
+    blob = read_checkpoint(path)
     curves = blob["curves"]
     entry = {
         "env": blob["env"],
@@ -117,8 +120,6 @@ def load(arg: str) -> dict:
     `FOLDER[:NAME]` argument; a `ValueError` says what is missing."""
     if arg.endswith(".ckpt"):
         path = Path(arg)
-        if not path.is_file():
-            raise ValueError(f"checkpoint {path} does not exist")
         entry, columns = checkpoint_entry(path)
         name = path.name.removesuffix(".ckpt").removesuffix(".final")
         return {"label": arg, "folder": str(path.parent), "name": name, "entry": entry,
