@@ -227,7 +227,7 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
                 jnp.where(bump, bump_turn(info["bumpers"]), turn),
             )
             t_i = t_i + 1
-            drop = info["bump"] | (t_i >= timeout)
+            drop = bump | (t_i >= timeout)
             formations = formations + (drop & ~done)
             t_i = jnp.where(drop, 0, t_i)
             t, last_xy, last_t, repeats = last
@@ -235,7 +235,7 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
             repeat = bump & repeats_last_bump(xy, t, last_xy, last_t)
             last_xy, last_t = jnp.where(bump, xy, last_xy), jnp.where(bump, t, last_t)
             last = (t + 1, last_xy, last_t, repeats + repeat)
-            return (obs, state, done, key, info["steps"], bumps + info["bump"], formations, t_i,
+            return (obs, state, done, key, info["steps"], bumps + bump, formations, t_i,
                     info["goal"], passed, last, after)  # fmt: skip
 
         zero = jnp.asarray(0)

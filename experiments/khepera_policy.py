@@ -43,7 +43,6 @@ from envs.khepera import KheperaParams
 from envs.khepera.env import FORWARD, LEFT, RIGHT
 from experiments import khepera
 from experiments.common import format_table, require_at_least, write_json
-from experiments.khepera import pct_text
 from jaxlcs.config import TCS_MEMBRANES
 from jaxlcs.runner import Run
 
@@ -203,19 +202,20 @@ def format_report(out: dict) -> str:
         [
             str(r["seed"]),
             str(r["trials_done"]),
-            pct_text(r["goal_share"]),
+            khepera.pct_text(r["goal_share"]),
             f"{r['mean_actions']:.0f}",
             f"{r['mean_formations']:.1f}",
             f"{r['mean_bumps']:.1f}",
-            "/".join(pct_text(r[f"{a}_share"]) for a in ACTIONS),
-            pct_text(r["change_rate"]),
-            pct_text(r["near_share"]),
+            "/".join(khepera.pct_text(r[f"{a}_share"]) for a in ACTIONS),
+            khepera.pct_text(r["change_rate"]),
+            khepera.pct_text(r["near_share"]),
             " / ".join(
-                pct_text(r[f"near_{k}_share"]) for k in ("as_reference", "other_turn", "forward")
+                khepera.pct_text(r[f"near_{k}_share"])
+                for k in ("as_reference", "other_turn", "forward")
             ),
-            pct_text(r["free_forward_share"]),
-            pct_text(r["bumps_warned_share"]),
-            pct_text(r["bumps_repeated_share"]),
+            khepera.pct_text(r["free_forward_share"]),
+            khepera.pct_text(r["bumps_warned_share"]),
+            khepera.pct_text(r["bumps_repeated_share"]),
         ]
         for r in out["seeds"]
     ]
