@@ -18,9 +18,11 @@ or drove on, and the share of free periods it drove forward; and the share of bu
 reading above `--ir` announced in the `--warn` periods up to and including the one that bumped
 (a bump no reading announced cannot be avoided from these inputs), and the share of bumps that
 repeat the previous one (`khepera.repeats_last_bump`: reversed off a wall, the robot drove back
-into it). The paper describes its robot
-as turning "in response to IR sensors highly activating" with turns "interspersed within a
-majority of forward actions" (Sect. 9).
+into it); and the forward share of the `--after` actions after each bump (10, the bump-turn
+rule's turn; cut at the next bump) and their mean net turn per bump (turns one way less turns
+the other: the rule's is 10), which say whether the learner answers a bump. The paper
+describes its robot as turning "in response to IR sensors highly activating" with turns
+"interspersed within a majority of forward actions" (Sect. 9).
 
 `--membranes reset` replays the same population with fresh membranes at every evaluation (the
 `tcs_membranes` ablation; `Run.load`'s config_changes), to show what the carried spiking state
@@ -62,11 +64,16 @@ def _policy_record(before, after, out):
     }
 
 
-def trial_stats(record: dict, ir_threshold: float, warn: int) -> dict:
+def trial_stats(
+    record: dict, ir_threshold: float, warn: int, after: int = khepera.BUMP_TURN_ACTIONS
+) -> dict:
     """Counts over one replayed trial (the rows `Run.play` gives for `_policy_record`); sums, so
-    trials pool by adding them (`pooled`)."""
+    trials pool by adding them (`pooled`). `after`: how many actions after each bump (up to and
+    including the next bump's) count as its aftermath, where the bump-turn rule turns."""
     if warn < 1:
         raise ValueError(f"warn must be >= 1, got {warn}")
+    if after < 1:
+        raise ValueError(f"after must be >= 1, got {after}")
     rows = len(record["goal"]) - 1  # the last row's `after` is the next trial's start
     obs = np.asarray(record["obs"], float)[:rows]
     action = np.asarray(record["action"], int)[:rows]
@@ -79,6 +86,9 @@ def trial_stats(record: dict, ir_threshold: float, warn: int) -> dict:
     xy = np.asarray(record["xy"], float)
     pairs = zip(at[:-1], at[1:], strict=True)
     repeats = [bool(khepera.repeats_last_bump(xy[b], b, xy[a], a)) for a, b in pairs]
+    # The actions a bump's reverse leaves to the learner: rows b+1 .. b+after, cut at the next bump.
+    ends = np.minimum(at + after, np.append(at[1:], rows - 1)[: len(at)])
+    aftermath = [action[b + 1 : e + 1] for b, e in zip(at, ends, strict=True)]
     return {
         "trials": 1,
         "goal": int(bool(record["goal"][-1])),
@@ -96,6 +106,12 @@ def trial_stats(record: dict, ir_threshold: float, warn: int) -> dict:
         "bumps": int(bump.sum()),
         "bumps_warned": int(sum(warned)),
         "bumps_repeated": int(sum(repeats)),
+        "after_bump": int(sum(len(a) for a in aftermath)),
+        "after_bump_forward": int(sum((a == FORWARD).sum() for a in aftermath)),
+        # Turns one way less turns the other, per bump: the bump-turn rule's is `after` (uncut).
+        "after_bump_net_turn": int(
+            sum(abs((a == LEFT).sum() - (a == RIGHT).sum()) for a in aftermath)
+        ),
     }
 
 
@@ -122,14 +138,18 @@ def pooled(stats: list[dict]) -> dict:
         "free_forward_share": share("free_forward", "free"),
         "bumps_warned_share": share("bumps_warned", "bumps"),
         "bumps_repeated_share": share("bumps_repeated", "bumps"),
+        "after_bump_forward_share": share("after_bump_forward", "after_bump"),
+        "after_bump_mean_net_turn": share("after_bump_net_turn", "bumps"),
     }
 
 
-def replay(run: Run, seed_index: int, n_trials: int, ir_threshold: float, warn: int) -> dict:
+def replay(
+    run: Run, seed_index: int, n_trials: int, ir_threshold: float, warn: int, after: int
+) -> dict:
     """`pooled` stats of n_trials greedy trials (keys 0, 1, ...) on the seed's frozen state."""
     return pooled(
         [
-            trial_stats(run.play(_policy_record, seed_index, k), ir_threshold, warn)
+            trial_stats(run.play(_policy_record, seed_index, k), ir_threshold, warn, after)
             for k in range(n_trials)
         ]
     )
@@ -140,12 +160,15 @@ def check_run(run: Run, path) -> None:
         raise ValueError(f"{path}: khepera_policy needs a Khepera run, got env {run.env_name!r}")
 
 
-def check_settings(trials: int, ir: float, warn: int, flags: bool = False) -> None:
+def check_settings(
+    trials: int, ir: float, warn: int, after: int = khepera.BUMP_TURN_ACTIONS, flags: bool = False
+) -> None:
     """`ValueError` for a replay setting out of range, naming the command-line flag when `flags`
     (from `main`) and the keyword otherwise (library callers of `policy_report`)."""
     name = (lambda n: f"--{n}") if flags else (lambda n: n)
     require_at_least(name("trials"), trials, 1)
     require_at_least(name("warn"), warn, 1)
+    require_at_least(name("after"), after, 1)
     if not 0 < ir < 1:
         raise ValueError(
             f"{name('ir')} must be in (0, 1) (IR inputs are scaled to [0, 1]), got {ir}"
@@ -159,12 +182,13 @@ def policy_report(
     warn: int = WARN,
     membranes=None,
     reference: bool = False,
+    after: int = khepera.BUMP_TURN_ACTIONS,
 ) -> dict:
     """Every seed's `replay` of a Khepera checkpoint (membranes as the run had them, or
     `membranes` "persist" / "reset"), with the settings: what `main` prints and saves. With
     `reference`, also the reference rule, the waypoint floor and the bump-turn rule over `trials`
     fresh starts in the run's arena and timeout (`khepera.reference_reports`)."""
-    check_settings(trials, ir, warn)
+    check_settings(trials, ir, warn, after)
     if not Path(checkpoint).is_file():
         raise ValueError(f"checkpoint {checkpoint} does not exist")
     run = Run.load(checkpoint, {"tcs_membranes": membranes} if membranes else None)
@@ -173,7 +197,7 @@ def policy_report(
         {
             "seed": int(seed),
             "trials_done": int(run.trials_done[si]),
-            **replay(run, si, trials, ir, warn),
+            **replay(run, si, trials, ir, warn, after),
         }
         for si, seed in enumerate(run.seeds)
     ]
@@ -186,6 +210,7 @@ def policy_report(
         "trials": trials,
         "ir": ir,
         "warn": warn,
+        "after": after,
         "membranes": run.config.tcs_membranes,
         "seeds": seeds,
     }
@@ -198,6 +223,7 @@ def format_report(out: dict) -> str:
     """`policy_report` as text: a heading and one row per seed."""
     header = ["seed", "trials", "goal", "actions", "[M]", "bumps", "F/L/R", "changes"]
     header += ["near", "near: as ref / other turn / on", "free: on", "bumps warned", "repeated"]
+    header += ["after bump: on / net turn"]
     rows = [
         [
             str(r["seed"]),
@@ -216,6 +242,8 @@ def format_report(out: dict) -> str:
             khepera.pct_text(r["free_forward_share"]),
             khepera.pct_text(r["bumps_warned_share"]),
             khepera.pct_text(r["bumps_repeated_share"]),
+            f"{khepera.pct_text(r['after_bump_forward_share'])} / "
+            f"{r['after_bump_mean_net_turn']:.1f}",
         ]
         for r in out["seeds"]
     ]
@@ -239,6 +267,12 @@ def main(argv: list[str] | None = None) -> list[dict]:
     )
     ap.add_argument("--warn", type=int, default=WARN, help="periods before a bump that warn of it")
     ap.add_argument(
+        "--after",
+        type=int,
+        default=khepera.BUMP_TURN_ACTIONS,
+        help="actions after a bump (cut at the next) whose forward share is reported",
+    )
+    ap.add_argument(
         "--reference",
         action="store_true",
         help="also run the reference rule, the waypoint floor (reads the true pose) and the rule "
@@ -252,9 +286,15 @@ def main(argv: list[str] | None = None) -> list[dict]:
     )
     ap.add_argument("--out", type=Path, help="JSON report (default: <checkpoint>.policy.json)")
     args = ap.parse_args(argv)
-    check_settings(args.trials, args.ir, args.warn, flags=True)
+    check_settings(args.trials, args.ir, args.warn, args.after, flags=True)
     out = policy_report(
-        args.checkpoint, args.trials, args.ir, args.warn, args.membranes, args.reference
+        args.checkpoint,
+        args.trials,
+        args.ir,
+        args.warn,
+        args.membranes,
+        args.reference,
+        args.after,
     )
     print(format_report(out))
     path = args.out or args.checkpoint.with_suffix(".policy.json")

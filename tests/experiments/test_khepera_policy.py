@@ -66,6 +66,27 @@ def test_trial_stats_count_what_the_learner_did_against_the_reference():
     assert (high["near"], high["near_as_reference"], high["free_forward"]) == (1, 1, 3)
 
 
+def test_trial_stats_count_the_actions_after_each_bump():
+    # Bumps at rows 3 and 5 of the six counted rows (actions F L L F R F).
+    # after=1: row 4 (R) follows the first bump; nothing counted follows the second.
+    s = khepera_policy.trial_stats(_trial(), 0.05, warn=2, after=1)
+    assert (s["after_bump"], s["after_bump_forward"], s["after_bump_net_turn"]) == (1, 0, 1)
+    # after=10: rows 4-5 (R, then F that bumped: cut there), then nothing.
+    s = khepera_policy.trial_stats(_trial(), 0.05, warn=2, after=10)
+    assert (s["after_bump"], s["after_bump_forward"], s["after_bump_net_turn"]) == (2, 1, 1)
+    # A left after the right cancels it: rows 4-5 become R, L (row 5 still bumps).
+    swung = _trial()
+    swung["action"][5] = L
+    assert khepera_policy.trial_stats(swung, 0.05, 2)["after_bump_net_turn"] == 0
+    # Without bumps there is no aftermath.
+    calm = _trial()
+    calm["bump"][:] = False
+    s = khepera_policy.trial_stats(calm, 0.05, warn=2)
+    assert (s["bumps"], s["after_bump"], s["after_bump_forward"]) == (0, 0, 0)
+    with pytest.raises(ValueError, match="after"):
+        khepera_policy.trial_stats(_trial(), 0.05, 2, after=0)
+
+
 def test_a_bump_repeats_the_last_when_near_it_and_soon_after():
     d, n = khepera.REPEAT_DISTANCE, khepera.REPEAT_ACTIONS
     last = np.array([0.5, -0.2])
@@ -86,6 +107,8 @@ def test_pooled_sums_trials_and_builds_shares():
     assert p["free_forward_share"] == pytest.approx(2 / 3)
     assert p["bumps_warned_share"] == pytest.approx(0.5)
     assert p["bumps_repeated_share"] == pytest.approx(0.5)
+    assert p["after_bump_forward_share"] == pytest.approx(0.5)  # 2 of 4 rows
+    assert p["after_bump_mean_net_turn"] == pytest.approx(0.5)  # 2 over 4 bumps
     free = _trial()
     free["obs"][:] = 0.0
     assert np.isnan(khepera_policy.pooled([khepera_policy.trial_stats(free, 0.05, 2)])[
@@ -102,6 +125,8 @@ def test_refuses_other_envs_and_bad_flags(tmp_path):
         khepera_policy.main(["x.ckpt", "--ir", "1.5"])
     with pytest.raises(ValueError, match="--warn"):
         khepera_policy.main(["x.ckpt", "--warn", "0"])
+    with pytest.raises(ValueError, match="--after"):
+        khepera_policy.main(["x.ckpt", "--after", "0"])
     with pytest.raises(ValueError, match="does not exist"):
         khepera_policy.main([str(tmp_path / "none.ckpt")])
     with pytest.raises(ValueError, match="warn"):
@@ -133,7 +158,9 @@ def test_replay_of_a_tiny_run_matches_its_greedy_trajectory(tmp_path):
     assert r["forward"] + r["left"] + r["right"] == r["rows"] == r["near"] + r["free"]
     assert r["near_as_reference"] + r["near_other_turn"] + r["near_forward"] == r["near"]
     assert 0 <= r["bumps_warned"] <= r["bumps"]
+    assert r["after_bump_forward"] <= r["after_bump"] <= khepera.BUMP_TURN_ACTIONS * r["bumps"]
     saved = json.loads((tmp_path / "p.json").read_text())
+    assert saved["after"] == khepera.BUMP_TURN_ACTIONS
     assert saved["seeds"][0]["rows"] == r["rows"]
     # The rule in the run's own arena: its 60-period cap (plus a bump's reverse) and timeout.
     ref = saved["reference"]
