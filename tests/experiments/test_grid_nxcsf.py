@@ -91,7 +91,16 @@ def test_the_lif_kernel_choice_is_not_a_setting(tmp_path, capsys):
 
     run(config.replace(snn_kernel="xla"))
     assert "skipping" in run(config.replace(snn_kernel="auto", snn_kernel_threads=1))
-    assert "for other settings; rerunning" in run(config.replace(snn_kernel="xla", N=61))
+
+    # The settings the reuse check reads from the stored entry still tell a real setting apart
+    # (a changed setting rerun end to end: test_finished_result_for_other_settings_is_rerun...).
+    def settings(cfg):
+        return driver.entry_settings({"config": driver.as_json(cfg)})[0]
+
+    entry = json.loads((out / "summary.json").read_text())["configs"]["snn"]
+    stored = driver.entry_settings(entry)[0]
+    assert stored == settings(config.replace(snn_kernel="auto", snn_kernel_threads=1))
+    assert stored != settings(config.replace(snn_kernel="xla", N=61))
 
 
 def test_finished_result_for_other_env_params_is_rerun_not_reused(tmp_path, capsys):

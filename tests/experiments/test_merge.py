@@ -1,6 +1,7 @@
 """experiments.merge: seeds run in separate folders join into what one batched run gives."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -55,7 +56,11 @@ def test_merge_refuses_what_does_not_join(folders, tmp_path):
         merge.main([s0, s1, "--out", s1])
     with pytest.raises(ValueError, match="no summary.json"):
         merge.main([s0, str(tmp_path), "--out", str(tmp_path / "c")])
+    # Seed 1's folder as if run at N = 70: only its summary's settings differ.
     other = tmp_path / "n70"
-    grid_nxcsf.main([*TINY, "--seeds", "1", "--first-seed", "1", "--N", "70", "--out", str(other)])
+    shutil.copytree(s1, other)
+    summary = json.loads((other / "summary.json").read_text())
+    summary["configs"]["mlp"]["config"]["N"] = 70
+    (other / "summary.json").write_text(json.dumps(summary))
     with pytest.raises(ValueError, match=r"other settings .*config\.N"):
         merge.main([s0, str(other), "--out", str(tmp_path / "d")])
