@@ -162,7 +162,7 @@ WAYPOINT_TOLERANCE = 0.15
 WAYPOINT_CORNER = 0.75
 WAYPOINT_GOAL = (0.9, 0.9)
 WAYPOINT_REACHED = 0.1  # m from the corner that counts as passing it
-REFERENCE_POLICIES = ("reactive", "waypoint", "bump-turn")
+REFERENCE_POLICIES = ("reactive", "waypoint", "bump-turn", "bump-turn-random")
 #: The bump-turn policy's turn after a bump, in actions (about 26 deg at the turn's rate).
 BUMP_TURN_ACTIONS = 10
 #: `reference_reports`: the key each policy is saved under, and what the scripts print for it.
@@ -198,6 +198,12 @@ def bump_turn(bumpers: jax.Array) -> jax.Array:
     return jnp.where(bumpers[1] & ~bumpers[0], LEFT, RIGHT).astype(jnp.int32)
 
 
+def bump_turn_random(key: jax.Array) -> jax.Array:
+    """The "bump-turn-random" policy's turn after a bump: left or right with equal chance, whichever
+    bumper fired (what answering a bump is worth without knowing which side it came from)."""
+    return jnp.where(jax.random.bernoulli(key), LEFT, RIGHT).astype(jnp.int32)
+
+
 @functools.cache
 def _reference_trial(timeout: int, ir_threshold: float, policy: str):
     env, _ = envs.make(ENV)
@@ -218,13 +224,18 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
             else:
                 action = reference_action(obs, ir_threshold)
             turns_left, turn = after
-            if policy == "bump-turn":
+            if policy.startswith("bump-turn"):
                 action = jnp.where(turns_left > 0, turn, action)
+            if policy == "bump-turn-random":  # its own key: the other policies' draws unchanged
+                key, kt = jax.random.split(key)
+                next_turn = bump_turn_random(kt)
             obs, state, _, done, info = env.step(k, state, action, params)
             bump = info["bump"]
+            if policy != "bump-turn-random":
+                next_turn = bump_turn(info["bumpers"])
             after = (
                 jnp.where(bump, turn_actions, jnp.maximum(turns_left - 1, 0)),
-                jnp.where(bump, bump_turn(info["bumpers"]), turn),
+                jnp.where(bump, next_turn, turn),
             )
             t_i = t_i + 1
             drop = bump | (t_i >= timeout)
@@ -269,7 +280,9 @@ def reference_report(
     `waypoint_action` on the true pose, round the box by `waypoint_corner`: not a policy the
     learner could express, but a floor for the formations and periods the task needs;
     "bump-turn" is `reference_action` except for the `turn_actions` actions after each bump
-    (default `BUMP_TURN_ACTIONS`), when it turns away from the bumper that fired (`bump_turn`).
+    (default `BUMP_TURN_ACTIONS`), when it turns away from the bumper that fired (`bump_turn`);
+    "bump-turn-random" turns the same number of actions, left or right at random
+    (`bump_turn_random`).
     The bumpers are not among the learner's inputs; what a learner sees of a bump is the new [M]
     it forms, whose set could turn for a while as this one does. So it measures what answering a
     bump is worth."""
@@ -288,7 +301,7 @@ def reference_report(
     out["repeat_share"] = sum(out["repeats"]) / bumps if bumps else float("nan")
     out.update(trials=n_trials, timeout=int(timeout), policy=policy)
     out["ir_threshold"] = float(ir_threshold) if reads_ir else None
-    out["turn_actions"] = int(turn_actions) if policy == "bump-turn" else None
+    out["turn_actions"] = int(turn_actions) if policy.startswith("bump-turn") else None
     return out
 
 

@@ -20,7 +20,9 @@ reading above `--ir` announced in the `--warn` periods up to and including the o
 repeat the previous one (`khepera.repeats_last_bump`: reversed off a wall, the robot drove back
 into it); and the forward share of the `--after` actions after each bump (10, the bump-turn
 rule's turn; cut at the next bump) and their mean net turn per bump (turns one way less turns
-the other: the rule's is 10), which say whether the learner answers a bump. The paper
+the other: the rule's is 10), which say whether the learner answers a bump; and of the bumps a
+side input (sensor 0 or 5) announced in the `--warn` periods, the share whose aftermath turned
+net away from that side, as the bump-turn rule does, or toward it. The paper
 describes its robot as turning "in response to IR sensors highly activating" with turns
 "interspersed within a majority of forward actions" (Sect. 9).
 
@@ -89,6 +91,12 @@ def trial_stats(
     # The actions a bump's reverse leaves to the learner: rows b+1 .. b+after, cut at the next bump.
     ends = np.minimum(at + after, np.append(at[1:], rows - 1)[: len(at)])
     aftermath = [action[b + 1 : e + 1] for b, e in zip(at, ends, strict=True)]
+    net = np.array([(a == RIGHT).sum() - (a == LEFT).sum() for a in aftermath], int)
+    # The side a bump came from, where a side input (sensor 0 left, 5 right) read above the
+    # threshold in its warning window: away from it is right for the left, left for the right.
+    side = [obs[max(0, b - warn + 1) : b + 1, [0, 2]].max(axis=0) for b in at]
+    sided = np.array([w.max() > ir_threshold for w in side], bool)
+    away = np.array([1 if w[0] >= w[1] else -1 for w in side], int)  # +1: right is away
     return {
         "trials": 1,
         "goal": int(bool(record["goal"][-1])),
@@ -109,9 +117,11 @@ def trial_stats(
         "after_bump": int(sum(len(a) for a in aftermath)),
         "after_bump_forward": int(sum((a == FORWARD).sum() for a in aftermath)),
         # Turns one way less turns the other, per bump: the bump-turn rule's is `after` (uncut).
-        "after_bump_net_turn": int(
-            sum(abs((a == LEFT).sum() - (a == RIGHT).sum()) for a in aftermath)
-        ),
+        "after_bump_net_turn": int(np.abs(net).sum()),
+        # Of the bumps a side input announced, those whose aftermath turned net away, or toward.
+        "bumps_sided": int(sided.sum()),
+        "after_bump_away": int((sided & (net * away > 0)).sum()),
+        "after_bump_toward": int((sided & (net * away < 0)).sum()),
     }
 
 
@@ -140,6 +150,8 @@ def pooled(stats: list[dict]) -> dict:
         "bumps_repeated_share": share("bumps_repeated", "bumps"),
         "after_bump_forward_share": share("after_bump_forward", "after_bump"),
         "after_bump_mean_net_turn": share("after_bump_net_turn", "bumps"),
+        "after_bump_away_share": share("after_bump_away", "bumps_sided"),
+        "after_bump_toward_share": share("after_bump_toward", "bumps_sided"),
     }
 
 
@@ -223,7 +235,7 @@ def format_report(out: dict) -> str:
     """`policy_report` as text: a heading and one row per seed."""
     header = ["seed", "trials", "goal", "actions", "[M]", "bumps", "F/L/R", "changes"]
     header += ["near", "near: as ref / other turn / on", "free: on", "bumps warned", "repeated"]
-    header += ["after bump: on / net turn"]
+    header += ["after bump: on / net turn", "away / toward"]
     rows = [
         [
             str(r["seed"]),
@@ -244,6 +256,8 @@ def format_report(out: dict) -> str:
             khepera.pct_text(r["bumps_repeated_share"]),
             f"{khepera.pct_text(r['after_bump_forward_share'])} / "
             f"{r['after_bump_mean_net_turn']:.1f}",
+            f"{khepera.pct_text(r['after_bump_away_share'])} / "
+            f"{khepera.pct_text(r['after_bump_toward_share'])}",
         ]
         for r in out["seeds"]
     ]

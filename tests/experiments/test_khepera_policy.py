@@ -78,6 +78,13 @@ def test_trial_stats_count_the_actions_after_each_bump():
     swung = _trial()
     swung["action"][5] = L
     assert khepera_policy.trial_stats(swung, 0.05, 2)["after_bump_net_turn"] == 0
+    # Sides: with warn=2 the first bump's window (rows 2-3) has the left input high, so right
+    # (its R) is away; with warn=3 (rows 1-3) the right input reads more, so R is toward. The
+    # second bump's windows hold at most the front input: no side.
+    s = khepera_policy.trial_stats(_trial(), 0.05, warn=2)
+    assert (s["bumps_sided"], s["after_bump_away"], s["after_bump_toward"]) == (1, 1, 0)
+    s = khepera_policy.trial_stats(_trial(), 0.05, warn=3)
+    assert (s["bumps_sided"], s["after_bump_away"], s["after_bump_toward"]) == (1, 0, 1)
     # Without bumps there is no aftermath.
     calm = _trial()
     calm["bump"][:] = False
@@ -109,6 +116,7 @@ def test_pooled_sums_trials_and_builds_shares():
     assert p["bumps_repeated_share"] == pytest.approx(0.5)
     assert p["after_bump_forward_share"] == pytest.approx(0.5)  # 2 of 4 rows
     assert p["after_bump_mean_net_turn"] == pytest.approx(0.5)  # 2 over 4 bumps
+    assert (p["after_bump_away_share"], p["after_bump_toward_share"]) == (1.0, 0.0)
     free = _trial()
     free["obs"][:] = 0.0
     assert np.isnan(khepera_policy.pooled([khepera_policy.trial_stats(free, 0.05, 2)])[
@@ -159,6 +167,7 @@ def test_replay_of_a_tiny_run_matches_its_greedy_trajectory(tmp_path):
     assert r["near_as_reference"] + r["near_other_turn"] + r["near_forward"] == r["near"]
     assert 0 <= r["bumps_warned"] <= r["bumps"]
     assert r["after_bump_forward"] <= r["after_bump"] <= khepera.BUMP_TURN_ACTIONS * r["bumps"]
+    assert r["after_bump_away"] + r["after_bump_toward"] <= r["bumps_sided"] <= r["bumps_warned"]
     saved = json.loads((tmp_path / "p.json").read_text())
     assert saved["after"] == khepera.BUMP_TURN_ACTIONS
     assert saved["seeds"][0]["rows"] == r["rows"]

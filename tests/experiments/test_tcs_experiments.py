@@ -314,6 +314,9 @@ def test_bump_turn_turns_away_from_the_bumper_that_fired():
     # [B1 front-left, B2 front-right]: away from B2 is left; from B1, or head-on, right.
     got = [int(khepera.bump_turn(np.array(b))) for b in ([0, 1], [1, 0], [1, 1])]
     assert got == [LEFT, RIGHT, RIGHT]
+    # The random variant: only left or right, both about half the time (200 keys: 5 sigma).
+    turns = [int(khepera.bump_turn_random(jax.random.PRNGKey(k))) for k in range(200)]
+    assert set(turns) == {LEFT, RIGHT} and abs(turns.count(LEFT) - 100) < 5 * np.sqrt(50)
 
 
 @pytest.mark.slow
@@ -334,6 +337,17 @@ def test_khepera_waypoint_floor_reaches_the_goal_in_few_formations():
         assert periods >= (1.6 - x - y) / np.sqrt(2) / per_period
         assert 1 <= formations <= 1 + bumps + periods // 200
         assert formations <= 10  # measured: 4-6 over 24 starts (README, Khepera), the rule's 7-111
+
+
+@pytest.mark.slow
+def test_khepera_bump_turn_random_counts_as_the_others():
+    """The random-direction turn after each bump, one start: its sets end at bumps and timeouts
+    as the rule's do, and its turn length is recorded."""
+    r = khepera.reference_report(KheperaParams(), 1, policy="bump-turn-random", turn_actions=4)
+    (periods,), (bumps,), (formations,) = r["periods"], r["bumps"], r["formations"]
+    assert bumps <= formations <= 1 + bumps + periods // 200 and formations >= 1
+    assert r["turn_actions"] == 4 and r["policy"] == "bump-turn-random"
+    assert 0 <= r["repeats"][0] <= max(bumps - 1, 0)
 
 
 @pytest.mark.slow
