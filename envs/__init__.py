@@ -19,12 +19,20 @@ def _khepera() -> Environment:
     return KheperaEnv()
 
 
+def _khepera_bump_inputs() -> Environment:
+    from envs.khepera import KheperaBumpInputsEnv
+
+    return KheperaBumpInputsEnv()
+
+
 REGISTRY: dict[str, Callable[[], Environment]] = {
     "gridworld": GridWorld,
     # SPEC 5.3: [P]'s step 0.005; the cap must exceed the 380-move worst case.
     "gridworld-small-step": lambda: GridWorld(GridParams(step=0.005, max_steps=2000)),
     "mountain-car": MountainCar,
     "khepera": _khepera,
+    # An ablation, not [P]'s task: the last bump's bumpers among the inputs (KheperaBumpInputsEnv).
+    "khepera-bump-inputs": _khepera_bump_inputs,
 }
 
 

@@ -46,7 +46,7 @@ import numpy as np
 
 import envs
 from envs.khepera import CONTROL_PERIOD, KheperaParams, plot_arena, sensors
-from envs.khepera.env import FORWARD, LEFT, RIGHT
+from envs.khepera.env import BUMP_HOLD, FORWARD, LEFT, RIGHT
 from experiments import driver
 from experiments.common import (
     add_phi_option,
@@ -60,6 +60,8 @@ from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
 
 ENV = "khepera"
+#: `--bump-inputs`, an ablation: the arena with the last bump's bumpers among the inputs.
+BUMP_ENV = "khepera-bump-inputs"
 PROFILES = {  # no probe start in the arena
     "quick": {
         "N": 300,
@@ -405,6 +407,13 @@ def parser():
         "ablation)",
     )
     ap.add_argument(
+        "--bump-inputs",
+        action="store_true",
+        dest="bump_inputs",
+        help="an ablation, not the paper's task: the bumpers of the last bump join the six "
+        f"inputs for {BUMP_HOLD} observations (env {BUMP_ENV}; configs named <net>-bump-inputs)",
+    )
+    ap.add_argument(
         "--net",
         choices=["snn", "mlp", "both"],
         default="snn",
@@ -444,8 +453,9 @@ def make_specs(args) -> list[driver.Spec]:
     timeout = periods_for(TIMEOUT * CONTROL_PERIOD, cp) if args.timeout is None else args.timeout
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
+    env, tag = (BUMP_ENV, "-bump-inputs") if args.bump_inputs else (ENV, "")
     return [
-        driver.Spec(net + suffix, ENV, make_config(n, h, timeout, net, **kw), params)
+        driver.Spec(net + tag + suffix, env, make_config(n, h, timeout, net, **kw), params)
         for net in nets
         for suffix, kw in reading_variants(args, net)
     ]

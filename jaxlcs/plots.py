@@ -41,6 +41,7 @@ ACTION_NAMES = {
     "gridworld-small-step": ("N", "E", "S", "W"),
     "mountain-car": ("left", "none", "right"),
     "khepera": ("forward", "right", "left"),
+    "khepera-bump-inputs": ("forward", "right", "left"),
 }
 TABLE_METRICS = (
     "stability",

@@ -332,3 +332,68 @@ class KheperaEnv(Environment[KheperaState, KheperaParams]):
             "truncated": truncated,
         }
         return obs, new_state, reward, goal | truncated, info
+
+
+#: `KheperaBumpInputsEnv`: observations a bump's side stays in the inputs, the fired one's
+#: included (the bump-turn reference policy's 10-action turn).
+BUMP_HOLD = 10
+
+
+@struct.dataclass
+class KheperaBumpState(KheperaState):
+    """A `KheperaState` that also remembers the last bump: hold, int32 [], observations its side
+    stays in the inputs; side, float32 [2], the bumpers that fired (B1 front-left, B2
+    front-right)."""
+
+    hold: jax.Array
+    side: jax.Array
+
+
+class KheperaBumpInputsEnv(KheperaEnv):
+    """An ablation, not the paper's task: the Khepera arena with the bumpers among the inputs.
+
+    The observation is the six inputs of `KheperaEnv` followed by the two bumpers that fired in
+    the last bump (1.0 each, else 0.0), shown from the observation the bump's step returns, where
+    a TCS learner forms its next [M], for `hold` observations, then zeros until the next bump.
+    [P]'s learner has no such inputs: after the 10 cm reverse its six inputs do not tell which
+    bumper fired (`experiments.bump_side`), and a turn after a bump helps only away from it
+    (`experiments.khepera.reference_report`'s bump-turn policies). Running the learner on this
+    env asks whether it can learn to answer bumps once it can tell their side. Physics, the first
+    six inputs and every `info` field are `KheperaEnv`'s for the same keys."""
+
+    def __init__(
+        self,
+        default_params: KheperaParams | None = None,
+        substeps: int = DEFAULT_SUBSTEPS,
+        hold: int = BUMP_HOLD,
+    ) -> None:
+        if not isinstance(hold, int) or hold < 1:
+            raise ValueError(f"hold must be an int >= 1 (observations), got {hold!r}")
+        super().__init__(default_params, substeps)
+        self.hold = hold
+
+    @property
+    def obs_size(self) -> int:
+        return super().obs_size + 2
+
+    def _with_memory(self, obs, base: KheperaState, hold, side):
+        state = KheperaBumpState(data=base.data, steps=base.steps, hold=hold, side=side)
+        return jnp.concatenate([obs, jnp.where(hold > 0, side, 0.0)]), state
+
+    def state_at(self, pose: jax.Array) -> KheperaBumpState:
+        base = super().state_at(pose)
+        return KheperaBumpState(
+            data=base.data, steps=base.steps, hold=jnp.zeros((), jnp.int32), side=jnp.zeros(2)
+        )
+
+    def reset_env(self, key, params):
+        obs, base = super().reset_env(key, params)
+        return self._with_memory(obs, base, jnp.zeros((), jnp.int32), jnp.zeros(2))
+
+    def step_env(self, key, state, action, params):
+        obs, base, reward, done, info = super().step_env(key, state, action, params)
+        bump = info["bump"]
+        hold = jnp.where(bump, self.hold, jnp.maximum(state.hold - 1, 0)).astype(jnp.int32)
+        side = jnp.where(bump, info["bumpers"].astype(jnp.float32), state.side)
+        obs, new_state = self._with_memory(obs, base, hold, side)
+        return obs, new_state, reward, done, info

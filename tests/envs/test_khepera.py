@@ -18,6 +18,7 @@ from envs.khepera import (
     FORWARD,
     LEFT,
     RIGHT,
+    KheperaBumpInputsEnv,
     KheperaEnv,
     KheperaParams,
     action_from_outputs,
@@ -164,6 +165,43 @@ def test_bump_on_contact_then_reverse_10_cm():
     assert run["bumpers"][first[1], 1].tolist() == [False, True]
     assert run["bumpers"][first[2], 2].tolist() == [True, False]
     assert not run["bump"][:, 3].any()
+
+
+def test_bump_inputs_show_the_last_bumps_side_for_hold_observations():
+    """The ablation env (`KheperaBumpInputsEnv`, hold 3 here): the same world and six inputs as
+    the plain env for the same keys, then the bumpers that fired in the last bump, from the
+    observation its step returns for `hold` observations; zeros otherwise."""
+    hold = 3
+    env = KheperaBumpInputsEnv(hold=hold)
+    assert env.obs_size == ENV.obs_size + 2 == 8
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    # Headings +-30 deg into the east wall: B2 (front-right), then B1 (front-left); one in the
+    # open, which never bumps.
+    poses = np.array([[0.93, 0.2, np.radians(30)], [0.93, -0.2, np.radians(-30)],
+                      [0.0, 0.6, 0.0], [0.0, -0.6, np.pi]], np.float32)  # fmt: skip
+    plain, bump = PLACE(jnp.asarray(poses)), jax.jit(jax.vmap(env.state_at))(jnp.asarray(poses))
+    keys = jax.random.split(jax.random.PRNGKey(0), (16, B))
+    action = jnp.full(B, FORWARD, jnp.int32)
+    rows = []
+    for key in keys:
+        obs6, plain, _, _, info = STEP(key, plain, action, PARAMS)
+        obs8, bump, _, _, _ = step(key, bump, action, PARAMS)
+        np.testing.assert_array_equal(obs8[:, :6], obs6)  # noise and slip as the plain env's
+        rows.append(
+            (np.asarray(obs8[:, 6:]), np.asarray(info["bumpers"]), np.asarray(info["bump"]))
+        )
+    memory, bumpers, bumped = (np.stack(r) for r in zip(*rows, strict=True))
+    for w, fired in ((0, [0.0, 1.0]), (1, [1.0, 0.0])):
+        (calls,) = np.nonzero(bumped[:, w])
+        first = calls[0]
+        assert len(calls) == 1 and bumpers[first, w].astype(float).tolist() == fired
+        assert 0 < first < len(keys) - hold  # observations before and after the memory
+        np.testing.assert_array_equal(memory[:first, w], 0.0)
+        np.testing.assert_array_equal(memory[first : first + hold, w], [fired] * hold)
+        np.testing.assert_array_equal(memory[first + hold :, w], 0.0)
+    assert not bumped[:, 2:].any() and not memory[:, 2:].any()
+    with pytest.raises(ValueError, match="hold must be an int >= 1"):
+        KheperaBumpInputsEnv(hold=0)
 
 
 def test_narrower_bumpers_miss_a_head_on_wall():

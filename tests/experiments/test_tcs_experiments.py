@@ -219,6 +219,29 @@ def test_khepera_takes_the_tcs_ablations_side_by_side():
     assert khepera.trajectory_file("mlp") == "trajectory-mlp.png"
 
 
+def test_khepera_bump_inputs_is_an_env_of_its_own_with_the_same_settings():
+    ap = khepera.parser()
+    plain = khepera.make_specs(ap.parse_args(["--paper", "--net", "both"]))
+    specs = khepera.make_specs(ap.parse_args(["--paper", "--net", "both", "--bump-inputs"]))
+    assert [s.name for s in specs] == ["snn-bump-inputs", "mlp-bump-inputs"]
+    assert {s.env for s in specs} == {"khepera-bump-inputs"} and plain[0].env == "khepera"
+    assert [(s.config, s.env_params) for s in specs] == [(s.config, s.env_params) for s in plain]
+    assert khepera.trajectory_file(specs[0].name) == "trajectory-snn-bump-inputs.png"
+
+
+@pytest.mark.slow
+def test_khepera_bump_inputs_tiny_run_learns_on_eight_inputs(tmp_path):
+    out = tmp_path / "kh"
+    khepera.main(["--trials", "2", "--N", "40", "--max-steps", "60", "--no-progress",
+                  "--bump-inputs", "--out", str(out)])  # fmt: skip
+    entry = _summary(out)["configs"]["snn-bump-inputs"]
+    assert (
+        entry["env"] == "khepera-bump-inputs" and (out / "trajectory-snn-bump-inputs.png").exists()
+    )
+    run = Run.load(out / "snn-bump-inputs.final.ckpt")
+    assert run.n_inputs == 8 and run.env_name == "khepera-bump-inputs"
+
+
 @pytest.mark.slow
 def test_khepera_tiny_run_writes_switches_and_trajectory(tmp_path):
     out = tmp_path / "kh"
