@@ -22,7 +22,8 @@ into it); and the forward share of the `--after` actions after each bump (10, th
 rule's turn; cut at the next bump) and their mean net turn per bump (turns one way less turns
 the other: the rule's is 10), which say whether the learner answers a bump; and of the bumps a
 side input (sensor 0 or 5) announced in the `--warn` periods, the share whose aftermath turned
-net away from that side, as the bump-turn rule does, or toward it. The paper
+net away from that side, as the bump-turn rule does, or toward it (for a run of the
+`khepera-bump-inputs` ablation also of the bumps whose bumper its inputs show). The paper
 describes its robot as turning "in response to IR sensors highly activating" with turns
 "interspersed within a majority of forward actions" (Sect. 9).
 
@@ -97,6 +98,13 @@ def trial_stats(
     side = [obs[max(0, b - warn + 1) : b + 1, [0, 2]].max(axis=0) for b in at]
     sided = np.array([w.max() > ir_threshold for w in side], bool)
     away = np.array([1 if w[0] >= w[1] else -1 for w in side], int)  # +1: right is away
+    # With the bump-inputs ablation (8 inputs) the next observation shows the bumper that fired.
+    if obs.shape[1] > 6:
+        shown = obs[np.minimum(at + 1, rows - 1), 6:8]
+        shown_side = (at + 1 < rows) & (shown[:, 0] != shown[:, 1])
+        shown_away = np.where(shown[:, 0] > 0, 1, -1)  # B1 front-left fired: right is away
+    else:
+        shown_side, shown_away = np.zeros(len(at), bool), np.zeros(len(at), int)
     return {
         "trials": 1,
         "goal": int(bool(record["goal"][-1])),
@@ -122,6 +130,10 @@ def trial_stats(
         "bumps_sided": int(sided.sum()),
         "after_bump_away": int((sided & (net * away > 0)).sum()),
         "after_bump_toward": int((sided & (net * away < 0)).sum()),
+        # The same for the bumps whose bumper the inputs show (the bump-inputs ablation only).
+        "bumps_shown": int(shown_side.sum()),
+        "after_bump_away_shown": int((shown_side & (net * shown_away > 0)).sum()),
+        "after_bump_toward_shown": int((shown_side & (net * shown_away < 0)).sum()),
     }
 
 
@@ -152,6 +164,8 @@ def pooled(stats: list[dict]) -> dict:
         "after_bump_mean_net_turn": share("after_bump_net_turn", "bumps"),
         "after_bump_away_share": share("after_bump_away", "bumps_sided"),
         "after_bump_toward_share": share("after_bump_toward", "bumps_sided"),
+        "after_bump_away_shown_share": share("after_bump_away_shown", "bumps_shown"),
+        "after_bump_toward_shown_share": share("after_bump_toward_shown", "bumps_shown"),
     }
 
 
@@ -236,6 +250,9 @@ def format_report(out: dict) -> str:
     header = ["seed", "trials", "goal", "actions", "[M]", "bumps", "F/L/R", "changes"]
     header += ["near", "near: as ref / other turn / on", "free: on", "bumps warned", "repeated"]
     header += ["after bump: on / net turn", "away / toward"]
+    shown = any(r["bumps_shown"] for r in out["seeds"])  # the bump-inputs ablation
+    if shown:
+        header += ["shown bumper: away / toward"]
     rows = [
         [
             str(r["seed"]),
@@ -259,6 +276,14 @@ def format_report(out: dict) -> str:
             f"{khepera.pct_text(r['after_bump_away_share'])} / "
             f"{khepera.pct_text(r['after_bump_toward_share'])}",
         ]
+        + (
+            [
+                f"{khepera.pct_text(r['after_bump_away_shown_share'])} / "
+                f"{khepera.pct_text(r['after_bump_toward_shown_share'])}"
+            ]
+            if shown
+            else []
+        )
         for r in out["seeds"]
     ]
     text = (

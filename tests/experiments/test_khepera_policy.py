@@ -85,6 +85,17 @@ def test_trial_stats_count_the_actions_after_each_bump():
     assert (s["bumps_sided"], s["after_bump_away"], s["after_bump_toward"]) == (1, 1, 0)
     s = khepera_policy.trial_stats(_trial(), 0.05, warn=3)
     assert (s["bumps_sided"], s["after_bump_away"], s["after_bump_toward"]) == (1, 0, 1)
+    # Six inputs show no bumper; with the bump-inputs ablation's eight, row 4 (after the bump at
+    # row 3) shows B1 (front-left), so its R is away; B2 makes it toward. Row 5's bump has no
+    # counted row after it.
+    assert s["bumps_shown"] == 0
+    for fired, expected in (([1.0, 0.0], (1, 1, 0)), ([0.0, 1.0], (1, 0, 1))):
+        eight = _trial()
+        eight["obs"] = np.concatenate([eight["obs"], np.zeros((7, 2), np.float32)], axis=1)
+        eight["obs"][4, 6:] = fired
+        s = khepera_policy.trial_stats(eight, 0.05, warn=2)
+        assert (s["bumps_shown"], s["after_bump_away_shown"], s["after_bump_toward_shown"]) == (
+            expected)  # fmt: skip
     # Without bumps there is no aftermath.
     calm = _trial()
     calm["bump"][:] = False
