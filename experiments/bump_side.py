@@ -71,7 +71,7 @@ def bump_samples(params: KheperaParams, n_trials: int) -> dict:
     """The reference rule's one-bumper bumps over n_trials starts: the inputs before each
     ("before" [B, 6]) and after its reverse ("after" [B, 6]), whether B2 (front-right) fired
     ("right" [B]), the trial it came in ("trial" [B]); and per trial the bumps on both bumpers
-    at once ("both"), left out of the samples, and the control steps."""
+    at once ("both"), left out of the samples, and the actions taken ("steps")."""
     require_at_least("n_trials", n_trials, 1)
     trial = _trial(int(params.max_steps))
     parts, both, steps = [], [], []
