@@ -73,10 +73,8 @@ def trial_stats(
     """Counts over one replayed trial (the rows `Run.play` gives for `_policy_record`); sums, so
     trials pool by adding them (`pooled`). `after`: how many actions after each bump (up to and
     including the next bump's) count as its aftermath, where the bump-turn rule turns."""
-    if warn < 1:
-        raise ValueError(f"warn must be >= 1, got {warn}")
-    if after < 1:
-        raise ValueError(f"after must be >= 1, got {after}")
+    require_at_least("warn", warn, 1)
+    require_at_least("after", after, 1)
     rows = len(record["goal"]) - 1  # the last row's `after` is the next trial's start
     obs = np.asarray(record["obs"], float)[:rows]
     action = np.asarray(record["action"], int)[:rows]
@@ -126,14 +124,20 @@ def trial_stats(
         "after_bump_forward": int(sum((a == FORWARD).sum() for a in aftermath)),
         # Turns one way less turns the other, per bump: the bump-turn rule's is `after` (uncut).
         "after_bump_net_turn": int(np.abs(net).sum()),
-        # Of the bumps a side input announced, those whose aftermath turned net away, or toward.
-        "bumps_sided": int(sided.sum()),
-        "after_bump_away": int((sided & (net * away > 0)).sum()),
-        "after_bump_toward": int((sided & (net * away < 0)).sum()),
-        # The same for the bumps whose bumper the inputs show (the bump-inputs ablation only).
-        "bumps_shown": int(shown_side.sum()),
-        "after_bump_away_shown": int((shown_side & (net * shown_away > 0)).sum()),
-        "after_bump_toward_shown": int((shown_side & (net * shown_away < 0)).sum()),
+        # Of the bumps a side input announced, those whose aftermath turned net away, or toward;
+        # the same for the bumps whose bumper the inputs show (the bump-inputs ablation only).
+        **_away_toward("bumps_sided", "", net, sided, away),
+        **_away_toward("bumps_shown", "_shown", net, shown_side, shown_away),
+    }
+
+
+def _away_toward(known_key: str, suffix: str, net, known, away) -> dict:
+    """Counts of the bumps whose side is `known` and of those among them whose aftermath's net
+    turn (`net`, +1 per right) went `away` (+1: right is away) or toward."""
+    return {
+        known_key: int(known.sum()),
+        f"after_bump_away{suffix}": int((known & (net * away > 0)).sum()),
+        f"after_bump_toward{suffix}": int((known & (net * away < 0)).sum()),
     }
 
 
@@ -253,6 +257,11 @@ def format_report(out: dict) -> str:
     shown = any(r["bumps_shown"] for r in out["seeds"])  # the bump-inputs ablation
     if shown:
         header += ["shown bumper: away / toward"]
+
+    def pcts(r, *keys):
+        return " / ".join(khepera.pct_text(r[k]) for k in keys)
+
+    shown_keys = ("after_bump_away_shown_share", "after_bump_toward_shown_share")
     rows = [
         [
             str(r["seed"]),
@@ -264,26 +273,14 @@ def format_report(out: dict) -> str:
             "/".join(khepera.pct_text(r[f"{a}_share"]) for a in ACTIONS),
             khepera.pct_text(r["change_rate"]),
             khepera.pct_text(r["near_share"]),
-            " / ".join(
-                khepera.pct_text(r[f"near_{k}_share"])
-                for k in ("as_reference", "other_turn", "forward")
-            ),
+            pcts(r, *(f"near_{k}_share" for k in ("as_reference", "other_turn", "forward"))),
             khepera.pct_text(r["free_forward_share"]),
             khepera.pct_text(r["bumps_warned_share"]),
             khepera.pct_text(r["bumps_repeated_share"]),
-            f"{khepera.pct_text(r['after_bump_forward_share'])} / "
-            f"{r['after_bump_mean_net_turn']:.1f}",
-            f"{khepera.pct_text(r['after_bump_away_share'])} / "
-            f"{khepera.pct_text(r['after_bump_toward_share'])}",
+            f"{pcts(r, 'after_bump_forward_share')} / {r['after_bump_mean_net_turn']:.1f}",
+            pcts(r, "after_bump_away_share", "after_bump_toward_share"),
+            *([pcts(r, *shown_keys)] if shown else []),
         ]
-        + (
-            [
-                f"{khepera.pct_text(r['after_bump_away_shown_share'])} / "
-                f"{khepera.pct_text(r['after_bump_toward_shown_share'])}"
-            ]
-            if shown
-            else []
-        )
         for r in out["seeds"]
     ]
     text = (
