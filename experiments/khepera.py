@@ -230,11 +230,10 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
                 action = jnp.where(turns_left > 0, turn, action)
             if policy == "bump-turn-random":  # its own key: the other policies' draws unchanged
                 key, kt = jax.random.split(key)
-                next_turn = bump_turn_random(kt)
             obs, state, _, done, info = env.step(k, state, action, params)
             bump = info["bump"]
-            if policy != "bump-turn-random":
-                next_turn = bump_turn(info["bumpers"])
+            random_turn = policy == "bump-turn-random"
+            next_turn = bump_turn_random(kt) if random_turn else bump_turn(info["bumpers"])
             after = (
                 jnp.where(bump, turn_actions, jnp.maximum(turns_left - 1, 0)),
                 jnp.where(bump, next_turn, turn),

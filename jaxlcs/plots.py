@@ -41,8 +41,8 @@ ACTION_NAMES = {
     "gridworld-small-step": ("N", "E", "S", "W"),
     "mountain-car": ("left", "none", "right"),
     "khepera": ("forward", "right", "left"),
-    "khepera-bump-inputs": ("forward", "right", "left"),
 }
+ACTION_NAMES["khepera-bump-inputs"] = ACTION_NAMES["khepera"]
 TABLE_METRICS = (
     "stability",
     "mutation",

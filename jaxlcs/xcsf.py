@@ -24,8 +24,8 @@ DECODE_TABLES: dict[str, tuple[int, ...]] = {
     "gridworld-small-step": (0, 1, 2, 3),
     "mountain-car": (2, 1, 1, 0),  # +1 (gym 2), 0 (gym 1), 0, -1 (gym 0)
     "khepera": (0, 1, 2, 0),  # forward, right, left, forward [A]
-    "khepera-bump-inputs": (0, 1, 2, 0),
 }
+DECODE_TABLES["khepera-bump-inputs"] = DECODE_TABLES["khepera"]  # the same robot, 2 more inputs
 
 EXPLORE, EXPLOIT, PROBE = 0, 1, 2
 

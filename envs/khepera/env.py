@@ -376,9 +376,10 @@ class KheperaBumpInputsEnv(KheperaEnv):
     def obs_size(self) -> int:
         return super().obs_size + 2
 
-    def _with_memory(self, obs, base: KheperaState, hold, side):
-        state = KheperaBumpState(data=base.data, steps=base.steps, hold=hold, side=side)
-        return jnp.concatenate([obs, jnp.where(hold > 0, side, 0.0)]), state
+    @staticmethod
+    def _inputs(obs: jax.Array, state: KheperaBumpState) -> jax.Array:
+        """The six inputs and the last bump's bumpers while they are held, zeros after."""
+        return jnp.concatenate([obs, jnp.where(state.hold > 0, state.side, 0.0)])
 
     def state_at(self, pose: jax.Array) -> KheperaBumpState:
         base = super().state_at(pose)
@@ -387,13 +388,16 @@ class KheperaBumpInputsEnv(KheperaEnv):
         )
 
     def reset_env(self, key, params):
-        obs, base = super().reset_env(key, params)
-        return self._with_memory(obs, base, jnp.zeros((), jnp.int32), jnp.zeros(2))
+        obs, state = super().reset_env(key, params)  # its state comes from `state_at`: no bump
+        return self._inputs(obs, state), state
 
     def step_env(self, key, state, action, params):
         obs, base, reward, done, info = super().step_env(key, state, action, params)
         bump = info["bump"]
-        hold = jnp.where(bump, self.hold, jnp.maximum(state.hold - 1, 0)).astype(jnp.int32)
-        side = jnp.where(bump, info["bumpers"].astype(jnp.float32), state.side)
-        obs, new_state = self._with_memory(obs, base, hold, side)
-        return obs, new_state, reward, done, info
+        state = KheperaBumpState(
+            data=base.data,
+            steps=base.steps,
+            hold=jnp.where(bump, self.hold, jnp.maximum(state.hold - 1, 0)).astype(jnp.int32),
+            side=jnp.where(bump, info["bumpers"].astype(jnp.float32), state.side),
+        )
+        return self._inputs(obs, state), state, reward, done, info
