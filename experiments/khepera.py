@@ -406,6 +406,16 @@ def parser():
         "ablation)",
     )
     ap.add_argument(
+        "--reverse-turn",
+        type=float,
+        default=KheperaParams.reverse_turn,
+        dest="reverse_turn",
+        help="share of v_max the wheel on the fired bumper's side reverses at (default "
+        f"{KheperaParams.reverse_turn:g}: straight back, the paper's; below 1 the reverse turns "
+        "the robot away from that bumper, an ablation; 0.75 turns it about 30 deg; configs named "
+        "<net>-reverse-turn<value>)",
+    )
+    ap.add_argument(
         "--bump-inputs",
         action="store_true",
         dest="bump_inputs",
@@ -447,12 +457,15 @@ def make_specs(args) -> list[driver.Spec]:
         else args.max_steps,
         reverse_max_steps=periods_for(default.reverse_max_steps * CONTROL_PERIOD, cp),
         bumper_half_width=args.bumper_half_width,
+        reverse_turn=args.reverse_turn,
     )
     params.validate()  # a bad flag fails here, naming its field, before any run
     timeout = periods_for(TIMEOUT * CONTROL_PERIOD, cp) if args.timeout is None else args.timeout
     n, h = args.N or profile["N"], args.max_hidden or profile["max_hidden"]
     nets = ["snn", "mlp"] if args.net == "both" else [args.net]
     env, tag = (BUMP_ENV, "-bump-inputs") if args.bump_inputs else (ENV, "")
+    if args.reverse_turn != default.reverse_turn:
+        tag += f"-reverse-turn{args.reverse_turn:g}"
     return [
         driver.Spec(net + tag + suffix, env, make_config(n, h, timeout, net, **kw), params)
         for net in nets

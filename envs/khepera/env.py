@@ -17,7 +17,9 @@ commanded wheel speeds for that whole action (and its reverse, if any).
 Bumpers (SPEC 5.5, [P]): a bumper contact (read from MJX's contact list at the start of each
 substep, so at most one 8 ms substep late) interrupts the action at once; both wheels then turn
 backwards at v_max until the robot has moved `reverse_distance` (0.10 m) from where it bumped, or
-for at most `reverse_max_steps` control periods (a wall behind it). The whole reverse happens
+for at most `reverse_max_steps` control periods (a wall behind it); `reverse_turn` < 1, an
+ablation, slows the wheel on the fired bumper's side so the reverse turns the robot away from
+it. The whole reverse happens
 inside the one `step` call, which then reports `info["bump"] = True` (the learner ends its action
 set and forms a new [M]) and counts every control period it spent, reverse included, in
 `info["steps"]`.
@@ -94,6 +96,10 @@ class KheperaParams:
     - reverse_distance: how far a bump backs the robot off, m, in (0, 0.5] (0.10).
     - reverse_max_steps: cap on a reverse in control periods, >= 1 (40, about twice the 21 a free
       0.10 m reverse takes).
+    - reverse_turn: the share of v_max the wheel on the side of the bumper that fired reverses
+      at, in (0, 1] (1.0: straight back, [P]'s "reverse 10cm"). Below 1 the reverse turns the
+      robot away from that bumper (an ablation, not the paper's robot); when both fired it goes
+      straight back.
     - bumper_half_width: degrees each bumper covers either side of its mount at +-45 deg, in
       (0, 90] (SPEC 5.5 [A]: 45, so the two cover the front half; the paper gives no width).
     """
@@ -113,6 +119,7 @@ class KheperaParams:
     control_period: float = CONTROL_PERIOD
     reverse_distance: float = 0.10
     reverse_max_steps: int = 40
+    reverse_turn: float = 1.0
     bumper_half_width: float = sensors.BUMPER_HALF_WIDTH_DEG
 
     def validate(self) -> None:
@@ -160,6 +167,7 @@ class KheperaParams:
             "(0, 0.5]",
         )
         check_param("reverse_max_steps", self.reverse_max_steps, lambda v: v >= 1, "[1, inf)")
+        check_param("reverse_turn", self.reverse_turn, lambda v: (v > 0) & (v <= 1), "(0, 1]")
         check_param(
             "bumper_half_width",
             self.bumper_half_width,
@@ -282,7 +290,7 @@ class KheperaEnv(Environment[KheperaState, KheperaParams]):
             jnp.where(action == LEFT, jnp.stack([slow, one]), jnp.stack([one, one])),
         )
         drive = params.v_max * share * slip
-        back = -params.v_max * slip
+        turn = jnp.asarray(params.reverse_turn, jnp.float32)
         # Physics steps per control period (the params passed validate_params: a whole number).
         n = jnp.round(params.control_period / self.mj_model.opt.timestep).astype(jnp.int32)
         reverse_cap = params.reverse_max_steps * n
@@ -292,6 +300,11 @@ class KheperaEnv(Environment[KheperaState, KheperaParams]):
 
         def substep(carry: tuple) -> tuple:
             data, k, phase, bumpers, bump_xy, bump_k = carry
+            # The reverse slows the wheel on the fired bumper's side (B1 front-left: the left
+            # wheel), which turns the robot's front away from it; both or neither: straight.
+            left, right = bumpers[0] & ~bumpers[1], bumpers[1] & ~bumpers[0]
+            back_share = jnp.stack([jnp.where(left, turn, one), jnp.where(right, turn, one)])
+            back = -params.v_max * back_share * slip
             data = data.replace(ctrl=jnp.where(phase == _REVERSE, back, drive))
             data = mjx.step(self.model, data)
             k = k + 1

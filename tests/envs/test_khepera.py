@@ -227,15 +227,39 @@ def test_narrower_bumpers_miss_a_head_on_wall():
     assert run["bumpers"][first[2], 2].tolist() == [True, False]
 
 
-def test_params_pickled_before_bumper_half_width_read_its_default():
-    """Checkpoints pickle KheperaParams; one written before the field existed has no such
-    attribute and must read the default (45 deg), in a pytree of the same leaves."""
+def test_reverse_turn_turns_the_robot_away_from_the_bumper_that_fired():
+    """reverse_turn (an ablation): the wheel on the fired bumper's side reverses at that share of
+    v_max. At 0.5 the wheels run -V and -V/2, an arc of radius 0.75 V / (V / (2 TRACK)) =
+    1.5 TRACK, and the reverse ends when the robot is 0.10 m (a chord) from the bump: a turn of
+    2 asin(0.10 / (2 x 1.5 TRACK)) = 80 deg, front away from the wall (B2 fired: ccw)."""
+    poses = np.array([[0.9, 0.2, np.radians(30)], [0.9, -0.2, np.radians(-30)],
+                      [0.5, 0.6, np.pi], [0.5, -0.6, np.pi]])  # fmt: skip
+    run = drive(poses, np.full((20, B), FORWARD), EXACT.replace(reverse_turn=0.5))
+    turn = np.degrees(2 * np.arcsin(0.10 / (2 * 1.5 * TRACK)))
+    for w, fired, sign in ((0, [False, True], +1), (1, [True, False], -1)):
+        (calls,) = np.nonzero(run["bump"][:, w])
+        first = calls[0]
+        assert run["bumpers"][first, w].tolist() == fired
+        yaw = np.degrees(wrap(run["pose"][first, w, 2] - run["pose"][first - 1, w, 2]))
+        # 5%: the wheels' spin-up into the reverse, which the arc does not have.
+        assert yaw == pytest.approx(sign * turn, rel=0.05)
+        contact_x = 1 - RADIUS  # the body touches the east wall; y moves on the arc
+        assert run["pose"][first, w, 0] < contact_x - 0.03  # it did back off the wall
+    assert not run["bump"][:, 2:].any()  # in the open, reverse_turn changes nothing
+    straight = drive(poses, np.full((20, B), FORWARD))
+    np.testing.assert_array_equal(run["pose"][:, 2:], straight["pose"][:, 2:])
+
+
+@pytest.mark.parametrize("field, default", [("bumper_half_width", 45.0), ("reverse_turn", 1.0)])
+def test_params_pickled_before_a_field_existed_read_its_default(field, default):
+    """Checkpoints pickle KheperaParams; one written before a field existed has no such
+    attribute and must read the default, in a pytree of the same leaves."""
     state = dict(vars(PARAMS))
-    del state["bumper_half_width"]
+    del state[field]
     old = object.__new__(KheperaParams)
     old.__dict__.update(state)
     restored = pickle.loads(pickle.dumps(old))
-    assert restored.bumper_half_width == 45.0 and restored == PARAMS
+    assert getattr(restored, field) == default and restored == PARAMS
     assert len(jax.tree.leaves(restored)) == len(jax.tree.leaves(PARAMS))
 
 
@@ -412,6 +436,8 @@ def test_no_recompilation_after_warm_up():
         ("control_period", 0.0, "(0, 1.024] s"),
         ("bumper_half_width", 0.0, "(0, 90] degrees"),
         ("bumper_half_width", 91.0, "(0, 90] degrees"),
+        ("reverse_turn", 0.0, "(0, 1]"),
+        ("reverse_turn", 1.5, "(0, 1]"),
     ],
 )
 def test_bad_params_raise(field, value, allowed):

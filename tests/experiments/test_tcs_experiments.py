@@ -197,6 +197,11 @@ def test_khepera_control_period_keeps_the_counts_lengths_in_seconds():
     assert narrow.env_params == KheperaParams(max_steps=10000, bumper_half_width=15.0)
     with pytest.raises(ValueError, match=r"bumper_half_width .*\(0, 90\] degrees"):
         khepera.make_specs(ap.parse_args(["--bumper-half-width", "120"]))
+    (turning,) = khepera.make_specs(ap.parse_args(["--paper", "--reverse-turn", "0.75"]))
+    assert turning.env_params == KheperaParams(max_steps=10000, reverse_turn=0.75)
+    assert (turning.name, turning.env) == ("snn-reverse-turn0.75", "khepera")
+    with pytest.raises(ValueError, match=r"reverse_turn .*\(0, 1\]"):
+        khepera.make_specs(ap.parse_args(["--reverse-turn", "0"]))
 
 
 def test_khepera_takes_the_tcs_ablations_side_by_side():
