@@ -62,3 +62,21 @@ def _release_compiled_programs():
     yield
     jax.clear_caches()
     gc.collect()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Keep the tests that share a module-scoped fixture of their own module on one worker.
+
+    Under pytest-xdist's default `load` distribution a module's tests spread over the workers, and
+    each worker sets up the module's fixture again: the two tiny grid runs of `test_compare.py`
+    (about 30 s) or the three of `test_merge.py` ran once per worker. With `--dist loadgroup`
+    (pyproject's addopts; without `-n` it does nothing) an `xdist_group` mark named after the
+    module sends all its tests to one worker, so the fixture is set up once; every other test is
+    distributed as before. The conftest's own autouse fixture is not one of the module's.
+    """
+    for item in items:
+        module = item.nodeid.split("::")[0]
+        info = getattr(item, "_fixtureinfo", None)
+        defs = [] if info is None else [d for ds in info.name2fixturedefs.values() for d in ds]
+        if any(d.scope == "module" and d.baseid == module for d in defs):
+            item.add_marker(pytest.mark.xdist_group(module))
