@@ -32,7 +32,9 @@ a waypoint policy that reads the true pose and steers round the box (`waypoint_a
 a policy the learner could express, but a floor for the formations and periods the task needs),
 and the reactive rule with a turn for 10 actions after each bump (`policy="bump-turn"`: what
 answering a bump is worth; the learner sees a bump only as the new [M] it forms), saved as
-`reference`, `waypoint` and `bump_turn` (`reference_reports`).
+`reference`, `waypoint` and `bump_turn` (`reference_reports`). `reference_report` also has two
+floors a learner should beat, "forward" (forward only) and "random-set" (a random action held
+for each set); with `--reverse-turn` below 1 the forward-only robot reaches the goal by itself.
 """
 
 from __future__ import annotations
@@ -164,7 +166,9 @@ WAYPOINT_TOLERANCE = 0.15
 WAYPOINT_CORNER = 0.75
 WAYPOINT_GOAL = (0.9, 0.9)
 WAYPOINT_REACHED = 0.1  # m from the corner that counts as passing it
-REFERENCE_POLICIES = ("reactive", "waypoint", "bump-turn", "bump-turn-random")
+REFERENCE_POLICIES = (
+    "reactive", "waypoint", "bump-turn", "bump-turn-random", "forward", "random-set"
+)  # fmt: skip
 #: The bump-turn policy's turn after a bump, in actions (about 26 deg at the turn's rate).
 BUMP_TURN_ACTIONS = 10
 #: `reference_reports`: the key each policy is saved under, and what the scripts print for it.
@@ -206,6 +210,11 @@ def bump_turn_random(key: jax.Array) -> jax.Array:
     return jnp.where(jax.random.bernoulli(key), LEFT, RIGHT).astype(jnp.int32)
 
 
+def random_action(key: jax.Array) -> jax.Array:
+    """The "random-set" policy's action for a new set: forward, right or left with equal chance."""
+    return jax.random.randint(key, (), 0, 3).astype(jnp.int32)
+
+
 @functools.cache
 def _reference_trial(timeout: int, ir_threshold: float, policy: str):
     env, _ = envs.make(ENV)
@@ -223,11 +232,15 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
                 pose = sensors.pose_of(state.data.qpos)
                 passed = passed | (jnp.linalg.norm(pose[:2] - corner) < WAYPOINT_REACHED)
                 action = waypoint_action(pose, jnp.where(passed, goal_point, corner))
+            elif policy == "forward":
+                action = jnp.asarray(FORWARD, jnp.int32)
             else:
                 action = reference_action(obs, ir_threshold)
             turns_left, turn = after
             if policy.startswith("bump-turn"):
                 action = jnp.where(turns_left > 0, turn, action)
+            if policy == "random-set":  # the action drawn at the last formation, held
+                action = turn
             if policy == "bump-turn-random":  # its own key: the other policies' draws unchanged
                 key, kt = jax.random.split(key)
             obs, state, _, done, info = env.step(k, state, action, params)
@@ -241,6 +254,9 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
             t_i = t_i + 1
             drop = bump | (t_i >= timeout)
             formations = formations + (drop & ~done)
+            if policy == "random-set":  # a new set, a new action: its own key, as above
+                key, ka = jax.random.split(key)
+                after = (zero, jnp.where(drop, random_action(ka), turn))
             t_i = jnp.where(drop, 0, t_i)
             t, last_xy, last_t, repeats = last
             xy = info["pose"][:2]
@@ -254,7 +270,9 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
         false = jnp.asarray(False)
         # Actions so far, the last bump's (x, y) and action (-1: none yet), repeated bumps.
         last = (zero, jnp.zeros(2), jnp.asarray(-1), zero)
-        after = (zero, jnp.asarray(LEFT))  # bump-turn: actions still to turn, and which way
+        # bump-turn: actions still to turn, and which way; random-set: the held action.
+        after = (zero, random_action(jax.random.fold_in(key, 1)) if policy == "random-set" else
+                 jnp.asarray(LEFT))  # fmt: skip
         init = (obs, state, false, key, zero, zero, jnp.asarray(1), zero, false, false, last, after)
         c = jax.lax.while_loop(lambda c: ~c[2], body, init)
         return {"periods": c[4], "bumps": c[5], "formations": c[6], "goal": c[8],
@@ -283,7 +301,10 @@ def reference_report(
     "bump-turn" is `reference_action` except for the `turn_actions` actions after each bump
     (default `BUMP_TURN_ACTIONS`), when it turns away from the bumper that fired (`bump_turn`);
     "bump-turn-random" turns the same number of actions, left or right at random
-    (`bump_turn_random`).
+    (`bump_turn_random`). Two floors a learner should beat: "forward" drives forward only (every
+    turn is then the reverse's, with `KheperaParams.reverse_turn` < 1), and "random-set" draws
+    an action at each formation and holds it until the set drops (`random_action`), as a TCS
+    population that knows nothing would.
     The bumpers are not among the learner's inputs; what a learner sees of a bump is the new [M]
     it forms, whose set could turn for a while as this one does. So it measures what answering a
     bump is worth."""

@@ -345,6 +345,10 @@ def test_bump_turn_turns_away_from_the_bumper_that_fired():
     # The random variant: only left or right, both about half the time (200 keys: 5 sigma).
     turns = [int(khepera.bump_turn_random(jax.random.PRNGKey(k))) for k in range(200)]
     assert set(turns) == {LEFT, RIGHT} and abs(turns.count(LEFT) - 100) < 5 * np.sqrt(50)
+    # The random-set floor's action for a new set: each of the three about a third of the time.
+    acts = [int(khepera.random_action(jax.random.PRNGKey(k))) for k in range(300)]
+    for a in (FORWARD, LEFT, RIGHT):
+        assert abs(acts.count(a) - 100) < 5 * np.sqrt(300 * (1 / 3) * (2 / 3))
 
 
 @pytest.mark.slow
@@ -376,6 +380,19 @@ def test_khepera_bump_turn_random_counts_as_the_others():
     assert bumps <= formations <= 1 + bumps + periods // 200 and formations >= 1
     assert r["turn_actions"] == 4 and r["policy"] == "bump-turn-random"
     assert 0 <= r["repeats"][0] <= max(bumps - 1, 0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("policy", ["forward", "random-set"])
+def test_khepera_floors_count_formations_as_the_others(policy):
+    """The forward-only and random-set floors, one start of at most 1500 periods, with the
+    turning reverse: sets end at bumps and timeouts as the rule's do."""
+    params = KheperaParams(max_steps=1500, reverse_turn=0.5)
+    r = khepera.reference_report(params, 1, policy=policy)
+    (periods,), (bumps,), (formations,) = r["periods"], r["bumps"], r["formations"]
+    assert bumps <= formations <= 1 + bumps + periods // 200 and formations >= 1
+    assert periods <= 1500 + params.reverse_max_steps and r["policy"] == policy
+    assert r["turn_actions"] is None and 0 <= r["repeats"][0] <= max(bumps - 1, 0)
 
 
 @pytest.mark.slow
