@@ -263,7 +263,8 @@ def experiment_parser(
 ) -> argparse.ArgumentParser:
     """The options every experiment script shares: --quick/--paper, --seeds, --first-seed,
     --trials, --out, --force, --no-progress; with `population`, also --N and --max-hidden (the
-    learner's population size and hidden-neuron cap, overriding the profile's). Scripts add their
+    learner's population size and hidden-neuron cap, overriding the profile's) and the ablations
+    --eps0-abs and --mu-max. Scripts add their
     own on top."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
     prof = ap.add_mutually_exclusive_group()
@@ -290,5 +291,12 @@ def experiment_parser(
             dest="eps0_abs",
             help="an ablation: the accuracy threshold eps0 in payoff units, for every "
             "configuration (default: SPEC 8.1's 0.005 x 1000 = 5)",
+        )
+        ap.add_argument(
+            "--mu-max",
+            type=float,
+            dest="mu_max",
+            help="an ablation: the ceiling of the self-adaptive mutation rate mu, at birth and "
+            "after each self-adaptation step, for every configuration (default: SPEC 3.2's 1)",
         )
     return ap

@@ -309,7 +309,7 @@ def run_profile(
     """`run_specs` with the seeds, trials and folder of the command line's profile, then the
     table. Profiles map "quick"/"paper" to at least {"seeds", "trials"}."""
     name, profile = profile_of(args, profiles)
-    specs = with_phi(with_eps0_abs(specs, args), args)
+    specs = with_mu_max(with_phi(with_eps0_abs(specs, args), args), args)
     out = results_folder(experiment, args, name)
     summary = run_specs(
         experiment,
@@ -355,6 +355,17 @@ def with_phi(specs: Sequence[Spec], args) -> list[Spec]:
         dataclasses.replace(s, config=s.config.replace(phi=value)) if s.config.tcs else s
         for s in specs
     ]
+
+
+def with_mu_max(specs: Sequence[Spec], args) -> list[Spec]:
+    """The specs with `--mu-max X` (an ablation: mu's ceiling, `XCSFConfig.mu_max`) applied to
+    every configuration, or unchanged without it. The ceiling is part of the settings, so a result
+    for another one is rerun, not reused; the config refuses a value outside [rate_min, 1] with a
+    `ValueError` naming mu_max."""
+    value = getattr(args, "mu_max", None)
+    if value is None:
+        return list(specs)
+    return [dataclasses.replace(s, config=s.config.replace(mu_max=value)) for s in specs]
 
 
 def finish(summary: dict, names: Sequence[str], paper: dict, out: Path) -> dict:

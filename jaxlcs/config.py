@@ -99,6 +99,10 @@ class XCSFConfig:
     # Self-adaptation (SPEC 2.8, 3.2): initial (mu, psi, omega, tau) ~ U(0, rate_init_max[i]]
     rate_init_max: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     rate_min: float = 0.0005
+    # An ablation, not a reading of the paper (SPEC 3.2 clamps every rate to [rate_min, 1]): the
+    # ceiling of mu at birth and after each self-adaptation step, to measure what a rising
+    # mutation rate does. 1 (the default) is SPEC 3.2's clamp.
+    mu_max: float = 1.0
     # Weight mutation (SPEC 3.3 [A])
     mutation_size: float = 0.1
     mutation_distribution: str = "uniform"
@@ -167,6 +171,7 @@ class XCSFConfig:
         for name, v in zip(("mu", "psi", "omega", "tau"), self.rate_init_max, strict=True):
             _check_range(f"rate_init_max[{name}]", v, 0.0, 1.0, lo_open=True)
         _check_range("rate_min", self.rate_min, 0.0, 1.0, lo_open=True)
+        _check_range("mu_max", self.mu_max, self.rate_min, 1.0)
         _check_range("mutation_size", self.mutation_size, 0.0, 2.0)
         _check_choice("mutation_distribution", self.mutation_distribution, MUTATION_DISTRIBUTIONS)
         _check_choice("mutation_scale", self.mutation_scale, MUTATION_SCALES)

@@ -24,7 +24,8 @@ Choices tagged [A] (SPEC §8.5):
 - 3.5: each live legal link flips independently with probability tau (per link; with
   `connection_selection="per_network"`, one random live link flips with probability tau). A
   re-enabled link gets weight U[0, 1] (SNN) or U[-1, 1] (MLP).
-- The rate floor is `config.rate_min` rounded up to float32, so stored rates are >= rate_min.
+- The rate floor is `config.rate_min` rounded up to float32, so stored rates are >= rate_min;
+  mu's ceiling `config.mu_max` (1 unless an ablation lowers it) is rounded down, so mu <= mu_max.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ from jaxlcs.population import (
     Networks,
     legal_links,
     live_links,
+    rate_ceilings,
 )
 
 Construct = Literal["none", "add", "remove"]
@@ -301,9 +303,11 @@ def mutate(
     alive = genome.node_alive.copy()
     sign = genome.node_sign.copy()
 
-    # 3.2: log-normal self-adaptation of each rate, clamped to [rate_min, 1] ([XF] sam.c).
+    # 3.2: log-normal self-adaptation of each rate, clamped to [rate_min, 1] ([XF] sam.c); mu's
+    # ceiling is lower under the mu_max ablation.
     step = np.exp(rng.standard_normal(N_RATES))
-    rates = np.clip(genome.rates.astype(np.float64) * step, _rate_floor(config.rate_min), 1.0)
+    hi = rate_ceilings(config.mu_max).astype(np.float64)
+    rates = np.clip(genome.rates.astype(np.float64) * step, _rate_floor(config.rate_min), hi)
     rates = rates.astype(np.float32)
     mu, psi, omega, tau = (float(rates[k]) for k in (MU, PSI, OMEGA, TAU))
 

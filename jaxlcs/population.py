@@ -20,6 +20,7 @@ A population of capacity C (N plus room for what covering and the GA insert befo
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -33,6 +34,19 @@ N_OUTPUTS = 3
 DONT_MATCH = 2  # index of the don't-match output neuron (SPEC 1.2)
 N_RATES = 4  # mu, psi, omega, tau (SPEC 3.2)
 MU, PSI, OMEGA, TAU = range(N_RATES)
+
+
+@functools.cache
+def rate_ceilings(mu_max: float) -> np.ndarray:
+    """The upper clamp of each rate (mu, psi, omega, tau): 1, with mu's lowered to `mu_max`
+    rounded down to float32, so a stored float32 mu is <= mu_max (SPEC 3.2; `XCSFConfig.mu_max`)."""
+    hi = np.ones(N_RATES, np.float32)
+    top = np.float32(mu_max)
+    if float(top) > mu_max:
+        top = np.nextafter(top, np.float32(-np.inf))
+    hi[MU] = top
+    hi.flags.writeable = False
+    return hi
 
 
 @struct.dataclass
@@ -207,6 +221,7 @@ def random_networks(
     # U(0, max]: 1 - U[0,1) lies in (0, 1].
     u = 1.0 - jax.random.uniform(k_rate, (n, N_RATES))
     rates = jnp.maximum(u * jnp.asarray(config.rate_init_max, jnp.float32), config.rate_min)
+    rates = jnp.minimum(rates, jnp.asarray(rate_ceilings(config.mu_max)))  # mu_max ablation
     net = Networks(
         weights=weights.astype(jnp.float32),
         enabled=enabled,

@@ -157,15 +157,19 @@ def test_reading_options_combine_into_named_configurations():
     assert grid_nxcsf.reading_variants(defaults) == [("", {})]
 
 
+def _two_specs() -> list:
+    return [
+        driver.Spec(net, grid_nxcsf.ENV, grid_nxcsf.make_config(net, 100, 4))
+        for net in ("snn", "mlp")
+    ]
+
+
 def test_eps0_abs_sets_the_threshold_of_every_configuration_and_refuses_bad_values():
     """--eps0-abs X (an ablation of SPEC 8.1): every spec's eps0 becomes X in payoff units and
     nothing else changes; without it the specs are untouched."""
     ap = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
     grid_nxcsf.add_reading_options(ap)
-    specs = [
-        driver.Spec(net, grid_nxcsf.ENV, grid_nxcsf.make_config(net, 100, 4))
-        for net in ("snn", "mlp")
-    ]
+    specs = _two_specs()
     assert driver.with_eps0_abs(specs, ap.parse_args([])) == specs
     changed = driver.with_eps0_abs(specs, ap.parse_args(["--eps0-abs", "50"]))
     for before, after in zip(specs, changed, strict=True):
@@ -177,6 +181,22 @@ def test_eps0_abs_sets_the_threshold_of_every_configuration_and_refuses_bad_valu
             grid_nxcsf.main([*TINY, "--eps0-abs", bad])
     with pytest.raises(ValueError, match="leave --eps0 at its default"):
         grid_nxcsf.main([*TINY, "--eps0-abs", "50", "--eps0", "literal"])
+
+
+def test_mu_max_sets_the_ceiling_of_every_configuration_and_refuses_bad_values():
+    """--mu-max X (an ablation of SPEC 3.2's clamp): every spec's mu_max becomes X and nothing
+    else changes; without it the specs are untouched; the config refuses values outside
+    [rate_min, 1] with an error naming mu_max."""
+    ap = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
+    specs = _two_specs()
+    assert driver.with_mu_max(specs, ap.parse_args([])) == specs
+    changed = driver.with_mu_max(specs, ap.parse_args(["--mu-max", "0.05"]))
+    for before, after in zip(specs, changed, strict=True):
+        assert after.config == before.config.replace(mu_max=0.05)
+        assert (after.name, after.env) == (before.name, before.env)
+    for bad in ("0", "1.5", "nan"):
+        with pytest.raises(ValueError, match="mu_max"):
+            grid_nxcsf.main([*TINY, "--mu-max", bad])
 
 
 def test_tcs_ablations_are_offered_to_tcs_scripts_only():

@@ -47,6 +47,8 @@ def test_defaults_are_the_papers():
         ("max_hidden", 0),
         ("birth_link_p", 1.5),
         ("rate_min", 0.0),
+        ("mu_max", 0.0),
+        ("mu_max", 1.5),
         ("mutation_distribution", "cauchy"),
         ("mutation_scale", "sigma"),
         ("merge_on", "condition"),

@@ -239,6 +239,25 @@ def test_rates_at_the_floor_leave_the_network_unchanged(kind):
     assert genome_equal(child, parent) and not rep.changed and not rep.network_changed
 
 
+def test_mu_max_caps_mu_alone_and_at_most_that_share_of_weights_mutates():
+    """The mu_max ablation: a 3.2 step that would take every rate to 1 leaves mu at the ceiling
+    (0.1 rounded down to float32) and psi, omega, tau at SPEC 3.2's 1; a step below it is kept.
+    Over many offspring of a mu = 1 parent about mu_max of its enabled weights mutate."""
+    config = XCSFConfig(net="snn", max_hidden=4, mu_max=0.1)
+    top = np.nextafter(np.float32(0.1), np.float32(0))  # float32(0.1) lies above 0.1
+    assert float(top) < 0.1 < float(np.float32(0.1))
+    parent = _simple(kind="snn", max_hidden=4, n_alive=2, rates=(1.0, 0.5, 0.5, 0.5), seed=2)
+    child, _ = mutate(_ForcedNormals([10.0] * 4, 1), parent, config, 2)
+    assert child.rates[0] == top and np.all(child.rates[1:] == 1.0)
+    child, _ = mutate(_ForcedNormals([-3.0] * 4, 1), parent, config, 2)
+    np.testing.assert_allclose(child.rates[0], np.exp(-3.0), rtol=1e-6)  # below it: kept
+    lone = _simple(kind="snn", max_hidden=4, n_alive=2, rates=(1.0, 1e-3, 1e-3, 1e-3), seed=3)
+    rng = np.random.default_rng(4)
+    hits = [mutate(rng, lone, config, 2)[1].n_weights_mutated for _ in range(400)]
+    share = np.sum(hits) / (400 * lone.enabled.sum())
+    assert share < 0.1 + 0.02  # mu <= 0.1 for every offspring (mu=1 would mutate them all)
+
+
 @pytest.mark.parametrize("kind", ["snn", "mlp"])
 def test_growth_at_max_hidden_is_refused_and_all_links_flip_at_tau_one(kind):
     config = XCSFConfig(net=kind, max_hidden=4)

@@ -71,6 +71,19 @@ def test_evaluate_dispatches_to_the_kernel(kind):
         assert new is None
 
 
+def test_mu_max_bounds_mu_at_birth_and_leaves_the_other_rates():
+    """Newborn rates are U(0, rate_init_max] floored at rate_min (SPEC 2.8, 3.2); the mu_max
+    ablation clamps mu alone, so the other three rates are those drawn without it."""
+    draw = jax.jit(random_networks, static_argnums=(1, 2, 3))
+    key = jax.random.PRNGKey(1)
+    _, free = draw(key, 500, XCSFConfig(net="snn", max_hidden=4), 2)
+    _, capped = draw(key, 500, XCSFConfig(net="snn", max_hidden=4, mu_max=0.25), 2)
+    free, capped = np.asarray(free), np.asarray(capped)
+    assert free[:, 0].max() > 0.9  # U(0, 1]: the cap binds
+    np.testing.assert_array_equal(capped[:, 0], np.minimum(free[:, 0], np.float32(0.25)))
+    np.testing.assert_array_equal(capped[:, 1:], free[:, 1:])
+
+
 def test_unknown_kind_is_refused():
     with pytest.raises(ValueError, match="kind"):
         networks.initial_state("rbf", 1, 2, XCSFConfig())
