@@ -378,10 +378,12 @@ print("split ok")
 """
 
 
+@pytest.mark.slow
 def test_seeds_split_over_two_cpu_devices_give_the_one_device_results():
     """Run(devices=2) in a process with two CPU devices, also with seed-by-seed GA insertion:
     curves, counters and every state array equal the one-device run's, bit for bit (spiking
-    TCS)."""
+    TCS). Slow: about 70 s of compilation in its own process (three runs); CI runs it with the
+    other slow tests."""
     env = {**os.environ, "JAX_NUM_CPU_DEVICES": "2"}
     root = Path(__file__).resolve().parents[2]
     out = subprocess.run(
