@@ -226,7 +226,7 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
         corner = waypoint_corner(sensors.pose_of(state.data.qpos))
 
         def body(c):
-            obs, state, _, key, periods, bumps, formations, t_i, goal, passed, last, after = c
+            obs, state, _, key, periods, bumps, formations, t_i, goal, passed, last, after, held = c
             key, k = jax.random.split(key)
             if policy == "waypoint":
                 pose = sensors.pose_of(state.data.qpos)
@@ -239,24 +239,25 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
             turns_left, turn = after
             if policy.startswith("bump-turn"):
                 action = jnp.where(turns_left > 0, turn, action)
-            if policy == "random-set":  # the action drawn at the last formation, held
-                action = turn
+            if policy == "random-set":  # the action drawn at the last formation
+                action = held
             if policy == "bump-turn-random":  # its own key: the other policies' draws unchanged
                 key, kt = jax.random.split(key)
             obs, state, _, done, info = env.step(k, state, action, params)
             bump = info["bump"]
-            random_turn = policy == "bump-turn-random"
-            next_turn = bump_turn_random(kt) if random_turn else bump_turn(info["bumpers"])
-            after = (
-                jnp.where(bump, turn_actions, jnp.maximum(turns_left - 1, 0)),
-                jnp.where(bump, next_turn, turn),
-            )
+            if policy.startswith("bump-turn"):
+                random_turn = policy == "bump-turn-random"
+                next_turn = bump_turn_random(kt) if random_turn else bump_turn(info["bumpers"])
+                after = (
+                    jnp.where(bump, turn_actions, jnp.maximum(turns_left - 1, 0)),
+                    jnp.where(bump, next_turn, turn),
+                )
             t_i = t_i + 1
             drop = bump | (t_i >= timeout)
             formations = formations + (drop & ~done)
             if policy == "random-set":  # a new set, a new action: its own key, as above
                 key, ka = jax.random.split(key)
-                after = (zero, jnp.where(drop, random_action(ka), turn))
+                held = jnp.where(drop, random_action(ka), held)
             t_i = jnp.where(drop, 0, t_i)
             t, last_xy, last_t, repeats = last
             xy = info["pose"][:2]
@@ -264,16 +265,17 @@ def _reference_trial(timeout: int, ir_threshold: float, policy: str):
             last_xy, last_t = jnp.where(bump, xy, last_xy), jnp.where(bump, t, last_t)
             last = (t + 1, last_xy, last_t, repeats + repeat)
             return (obs, state, done, key, info["steps"], bumps + bump, formations, t_i,
-                    info["goal"], passed, last, after)  # fmt: skip
+                    info["goal"], passed, last, after, held)  # fmt: skip
 
         zero = jnp.asarray(0)
         false = jnp.asarray(False)
         # Actions so far, the last bump's (x, y) and action (-1: none yet), repeated bumps.
         last = (zero, jnp.zeros(2), jnp.asarray(-1), zero)
-        # bump-turn: actions still to turn, and which way; random-set: the held action.
-        after = (zero, random_action(jax.random.fold_in(key, 1)) if policy == "random-set" else
-                 jnp.asarray(LEFT))  # fmt: skip
-        init = (obs, state, false, key, zero, zero, jnp.asarray(1), zero, false, false, last, after)
+        # bump-turn: actions still to turn, and which way; random-set: the action held.
+        after = (zero, jnp.asarray(LEFT))
+        held = random_action(jax.random.fold_in(key, 1)) if policy == "random-set" else zero
+        init = (obs, state, false, key, zero, zero, jnp.asarray(1), zero, false, false, last, after,
+                held)  # fmt: skip
         c = jax.lax.while_loop(lambda c: ~c[2], body, init)
         return {"periods": c[4], "bumps": c[5], "formations": c[6], "goal": c[8],
                 "repeats": c[10][3]}  # fmt: skip
