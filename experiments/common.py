@@ -264,8 +264,7 @@ def experiment_parser(
     """The options every experiment script shares: --quick/--paper, --seeds, --first-seed,
     --trials, --out, --force, --no-progress; with `population`, also --N and --max-hidden (the
     learner's population size and hidden-neuron cap, overriding the profile's) and the ablations
-    --eps0-abs and --mu-max. Scripts add their
-    own on top."""
+    --eps0-abs and --mu-max. Scripts add their own on top."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
     prof = ap.add_mutually_exclusive_group()
     prof.add_argument("--quick", action="store_true", help=f"{quick_help} (default)")
