@@ -1,5 +1,7 @@
 """XCSFConfig: the paper's defaults, and a ValueError naming the field for bad values."""
 
+import pickle
+
 import pytest
 
 from jaxlcs.config import XCSFConfig
@@ -74,3 +76,15 @@ def test_rate_init_max_is_checked_per_rate():
         XCSFConfig(rate_init_max=(1.0, 1.0, 1.0))
     with pytest.raises(ValueError, match="omega"):
         XCSFConfig(rate_init_max=(1.0, 1.0, 0.0, 1.0))
+
+
+def test_config_pickled_before_mu_max_existed_reads_its_default():
+    """Checkpoints pickle the XCSFConfig; one written before `mu_max` existed has no such
+    attribute and must read SPEC 3.2's ceiling of 1, equal (and hash equal) to a new config."""
+    state = dict(vars(XCSFConfig()))
+    del state["mu_max"]
+    old = object.__new__(XCSFConfig)
+    old.__dict__.update(state)
+    restored = pickle.loads(pickle.dumps(old))
+    assert restored.mu_max == 1.0 and restored == XCSFConfig()
+    assert hash(restored) == hash(XCSFConfig())
