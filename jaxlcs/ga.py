@@ -25,7 +25,8 @@ Choices tagged [A] (SPEC §8.5):
   `connection_selection="per_network"`, one random live link flips with probability tau). A
   re-enabled link gets weight U[0, 1] (SNN) or U[-1, 1] (MLP).
 - The rate floor is `config.rate_min` rounded up to float32, so stored rates are >= rate_min;
-  mu's ceiling `config.mu_max` (1 unless an ablation lowers it) is rounded down, so mu <= mu_max.
+  mu's ceiling `config.mu_max` (1 unless an ablation lowers it) is rounded down, so mu <= mu_max
+  (`population.rate_bounds`, which cover and birth share).
 """
 
 from __future__ import annotations
@@ -48,7 +49,7 @@ from jaxlcs.population import (
     Networks,
     legal_links,
     live_links,
-    rate_ceilings,
+    rate_bounds,
 )
 
 Construct = Literal["none", "add", "remove"]
@@ -244,15 +245,6 @@ def _legal(kind: str, n_inputs: int, max_hidden: int) -> np.ndarray:
     return legal
 
 
-@functools.cache
-def _rate_floor(rate_min: float) -> float:
-    """rate_min rounded up to float32, so stored float32 rates are >= rate_min (SPEC 3.2)."""
-    lo = np.float32(rate_min)
-    if float(lo) < rate_min:
-        lo = np.nextafter(lo, np.float32(np.inf))
-    return float(lo)
-
-
 def _weight_step(
     rng: np.random.Generator, config: XCSFConfig, shape: tuple[int, ...], mu: float
 ) -> np.ndarray:
@@ -306,8 +298,8 @@ def mutate(
     # 3.2: log-normal self-adaptation of each rate, clamped to [rate_min, 1] ([XF] sam.c); mu's
     # ceiling is lower under the mu_max ablation.
     step = np.exp(rng.standard_normal(N_RATES))
-    hi = rate_ceilings(config.mu_max).astype(np.float64)
-    rates = np.clip(genome.rates.astype(np.float64) * step, _rate_floor(config.rate_min), hi)
+    lo, hi = rate_bounds(config.rate_min, config.mu_max)
+    rates = np.clip(genome.rates.astype(np.float64) * step, lo, hi)
     rates = rates.astype(np.float32)
     mu, psi, omega, tau = (float(rates[k]) for k in (MU, PSI, OMEGA, TAU))
 

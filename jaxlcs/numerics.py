@@ -29,6 +29,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 DECAY_BITS = 31  # decay() takes 0 <= t < 2**31
 
@@ -62,3 +63,19 @@ def tree_sum(x: jax.Array, axis: int = -1) -> jax.Array:
         half = x.shape[-1] // 2
         x = x[..., :half] + x[..., half:]
     return x[..., 0]
+
+
+def float32_at_least(x: float) -> float:
+    """The smallest float32 value >= x (x rounded up to float32), as a python float."""
+    v = np.float32(x)
+    if float(v) < x:
+        v = np.nextafter(v, np.float32(np.inf))
+    return float(v)
+
+
+def float32_at_most(x: float) -> float:
+    """The largest float32 value <= x (x rounded down to float32), as a python float."""
+    v = np.float32(x)
+    if float(v) > x:
+        v = np.nextafter(v, np.float32(-np.inf))
+    return float(v)

@@ -28,7 +28,7 @@ import numpy as np
 from flax import struct
 
 from jaxlcs.config import XCSFConfig
-from jaxlcs.numerics import tree_sum
+from jaxlcs.numerics import float32_at_least, float32_at_most, tree_sum
 
 N_OUTPUTS = 3
 DONT_MATCH = 2  # index of the don't-match output neuron (SPEC 1.2)
@@ -37,16 +37,18 @@ MU, PSI, OMEGA, TAU = range(N_RATES)
 
 
 @functools.cache
-def rate_ceilings(mu_max: float) -> np.ndarray:
-    """The upper clamp of each rate (mu, psi, omega, tau): 1, with mu's lowered to `mu_max`
-    rounded down to float32, so a stored float32 mu is <= mu_max (SPEC 3.2; `XCSFConfig.mu_max`)."""
+def rate_bounds(rate_min: float, mu_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """The clamp of each rate (mu, psi, omega, tau) as two read-only float32 [4] arrays (lo, hi):
+    lo is rate_min rounded up to float32 and hi is 1, with mu's lowered to mu_max rounded down, so
+    a stored float32 rate lies in [rate_min, 1] and mu in [rate_min, mu_max] (SPEC 3.2;
+    `XCSFConfig.mu_max`). When no float32 lies between rate_min and mu_max (mu_max == rate_min
+    = 0.0005, say), mu is pinned at lo, which exceeds mu_max by less than one float32 step."""
+    lo = np.full(N_RATES, float32_at_least(rate_min), np.float32)
     hi = np.ones(N_RATES, np.float32)
-    top = np.float32(mu_max)
-    if float(top) > mu_max:
-        top = np.nextafter(top, np.float32(-np.inf))
-    hi[MU] = top
-    hi.flags.writeable = False
-    return hi
+    hi[MU] = max(float32_at_most(mu_max), float(lo[MU]))
+    for a in (lo, hi):
+        a.flags.writeable = False
+    return lo, hi
 
 
 @struct.dataclass
@@ -220,8 +222,8 @@ def random_networks(
         bias = jnp.zeros((n, h + N_OUTPUTS), jnp.float32)
     # U(0, max]: 1 - U[0,1) lies in (0, 1].
     u = 1.0 - jax.random.uniform(k_rate, (n, N_RATES))
-    rates = jnp.maximum(u * jnp.asarray(config.rate_init_max, jnp.float32), config.rate_min)
-    rates = jnp.minimum(rates, jnp.asarray(rate_ceilings(config.mu_max)))  # mu_max ablation
+    lo, hi = rate_bounds(config.rate_min, config.mu_max)
+    rates = jnp.clip(u * jnp.asarray(config.rate_init_max, jnp.float32), lo, hi)
     net = Networks(
         weights=weights.astype(jnp.float32),
         enabled=enabled,

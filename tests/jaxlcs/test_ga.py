@@ -258,6 +258,18 @@ def test_mu_max_caps_mu_alone_and_at_most_that_share_of_weights_mutates():
     assert share < 0.1 + 0.02  # mu <= 0.1 for every offspring (mu=1 would mutate them all)
 
 
+def test_mu_max_equal_to_rate_min_pins_mu_at_the_floor():
+    """No float32 lies in [0.01, 0.01]: mu is pinned at 0.01 rounded up (the floor every rate
+    keeps), whichever way the 3.2 step goes, and the other rates still reach 1."""
+    config = XCSFConfig(net="mlp", max_hidden=4, rate_min=0.01, mu_max=0.01)
+    floor = np.nextafter(np.float32(0.01), np.float32(1.0))
+    parent = _simple(kind="mlp", max_hidden=4, n_alive=2, rates=(floor, 0.5, 0.5, 0.5), seed=2)
+    up, _ = mutate(_ForcedNormals([10.0] * 4, 1), parent, config, 2)
+    down, _ = mutate(_ForcedNormals([-10.0] * 4, 1), parent, config, 2)
+    assert up.rates[0] == down.rates[0] == floor and float(floor) >= 0.01
+    assert np.all(up.rates[1:] == 1.0) and np.all(down.rates[1:] == floor)
+
+
 @pytest.mark.parametrize("kind", ["snn", "mlp"])
 def test_growth_at_max_hidden_is_refused_and_all_links_flip_at_tau_one(kind):
     config = XCSFConfig(net=kind, max_hidden=4)

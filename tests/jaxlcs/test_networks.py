@@ -84,6 +84,19 @@ def test_mu_max_bounds_mu_at_birth_and_leaves_the_other_rates():
     np.testing.assert_array_equal(capped[:, 1:], free[:, 1:])
 
 
+def test_birth_floor_is_rate_min_rounded_up_to_float32():
+    """SPEC 3.2's floor at birth: with every draw below it, each newborn rate is rate_min rounded
+    up to float32, never the nearest float32 (0.01's lies below 0.01), as in the GA's clamp."""
+    config = XCSFConfig(net="mlp", max_hidden=2, rate_min=0.01, rate_init_max=(1e-3,) * 4)
+    assert float(np.float32(0.01)) < 0.01
+    _, rates = jax.jit(random_networks, static_argnums=(1, 2, 3))(
+        jax.random.PRNGKey(0), 64, config, 2
+    )
+    rates = np.asarray(rates).astype(np.float64)
+    assert np.all(rates >= 0.01)
+    assert np.all(rates == float(np.nextafter(np.float32(0.01), np.float32(1.0))))
+
+
 def test_unknown_kind_is_refused():
     with pytest.raises(ValueError, match="kind"):
         networks.initial_state("rbf", 1, 2, XCSFConfig())

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlcs.numerics import decay, tree_sum
+from jaxlcs.numerics import decay, float32_at_least, float32_at_most, tree_sum
 
 
 def _alone_and_batched(f, rows: np.ndarray, sizes) -> dict[int, int]:
@@ -52,3 +52,14 @@ def test_decay_is_the_same_in_any_batch_and_checks_its_rate():
     assert all(v == 0 for v in counts.values())
     with pytest.raises(ValueError, match="rate"):
         decay(-0.1, 3)
+
+
+@pytest.mark.parametrize("x", [0.01, 0.1, 0.0005, 1e-6, 0.3, 0.25, 1.0, 2.0**-40])
+def test_float32_rounding_up_and_down_brackets_x_by_adjacent_float32_values(x):
+    up, down = float32_at_least(x), float32_at_most(x)
+    assert float(np.float32(up)) == up and float(np.float32(down)) == down  # both float32
+    assert down <= x <= up
+    if float(np.float32(x)) == x:  # exact in float32: both are x
+        assert up == down == x
+    else:  # adjacent: no float32 lies strictly between them
+        assert float(np.nextafter(np.float32(down), np.float32(np.inf))) == up
