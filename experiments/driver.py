@@ -337,10 +337,7 @@ def with_eps0_abs(specs: Sequence[Spec], args) -> list[Spec]:
         raise ValueError(f"--eps0-abs must be a finite number > 0, got {value}")
     if getattr(args, "eps0", "relative") != "relative":
         raise ValueError("--eps0-abs sets eps0 itself; leave --eps0 at its default, relative")
-    return [
-        dataclasses.replace(s, config=s.config.replace(eps0=value, eps0_relative=False))
-        for s in specs
-    ]
+    return _with_fields(specs, eps0=value, eps0_relative=False)
 
 
 def with_phi(specs: Sequence[Spec], args) -> list[Spec]:
@@ -351,10 +348,7 @@ def with_phi(specs: Sequence[Spec], args) -> list[Spec]:
     value = getattr(args, "phi", None)
     if value is None:
         return list(specs)
-    return [
-        dataclasses.replace(s, config=s.config.replace(phi=value)) if s.config.tcs else s
-        for s in specs
-    ]
+    return _with_fields(specs, tcs_only=True, phi=value)
 
 
 def with_mu_max(specs: Sequence[Spec], args) -> list[Spec]:
@@ -365,7 +359,17 @@ def with_mu_max(specs: Sequence[Spec], args) -> list[Spec]:
     value = getattr(args, "mu_max", None)
     if value is None:
         return list(specs)
-    return [dataclasses.replace(s, config=s.config.replace(mu_max=value)) for s in specs]
+    return _with_fields(specs, mu_max=value)
+
+
+def _with_fields(specs: Sequence[Spec], tcs_only: bool = False, **fields) -> list[Spec]:
+    """The specs with config `fields` replaced (only in TCS configurations if `tcs_only`)."""
+    return [
+        dataclasses.replace(s, config=s.config.replace(**fields))
+        if s.config.tcs or not tcs_only
+        else s
+        for s in specs
+    ]
 
 
 def finish(summary: dict, names: Sequence[str], paper: dict, out: Path) -> dict:
