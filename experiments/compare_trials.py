@@ -13,7 +13,8 @@ compared, `exploit_formations` ([M] formations per exploit trial, the TCS steps-
 of the first run, the table gives each run's trials in it (the n, mean and median, and with
 `--within F` the share at most F), and the two-sided Mann-Whitney U p (`scipy.stats.mannwhitneyu`
 with its defaults) of the first run's trials against each other's. The second run's seed is the
-one at the same position; a window longer than a run's trials is cut to what it has.
+one at the same position. A window is cut to the longest run's trials (and left out past them);
+a shorter run gives what it has in it.
 
 `--floor P,...` adds `experiments.khepera.reference_report`s of those policies (`forward`,
 `reactive`, `random-set`, ...; `REFERENCE_POLICIES`) over `--floor-trials` fresh starts, on the
@@ -140,12 +141,16 @@ def compare_windows(
                     f"{r['label']} has {len(r['curves'])} seeds; {first['label']} more"
                 )
             paired.append((r, trials_of(r["curves"][i], column, r["label"])))
+        longest = max([base.size] + [v.size for _, v in paired])
         for lo, hi in windows:
-            a = base[lo:hi]
-            row = {"seed": int(seed), "window": [lo, lo + a.size], "runs": [summarise(a, within)]}
+            end = longest if hi is None else min(hi, longest)
+            if end <= lo:
+                continue  # no run has trials there
+            a = base[lo:end]
+            row = {"seed": int(seed), "window": [lo, end], "runs": [summarise(a, within)]}
             row["p"] = []
             for r, values in paired:
-                b = values[lo:hi]
+                b = values[lo:end]
                 row["runs"].append(summarise(b, within) | {"seed": int(r["seeds"][i])})
                 row["p"].append(mann_whitney(a, b))
             row["floors"] = {p: summarise(v, within) for p, v in floors.items()}

@@ -41,6 +41,13 @@ def test_windows_of_two_runs_give_each_side_and_the_exact_p(tmp_path, capsys):
     got = compare_trials.main([str(a), str(b), "--column", "exploit_formations", "--windows",
                                "6:50"])  # fmt: skip
     assert got["rows"][0]["window"] == [6, 7] and got["rows"][0]["runs"][0]["n"] == 1
+    # A run still going (shorter) gives what it has; a window past every run is left out.
+    short = _folder(tmp_path / "s", "snn", [4], exploit_formations=[[1, 2, 3, 4]])
+    got = compare_trials.main([str(short), str(b), "--windows", "2:6,9:12"])
+    (row,) = got["rows"]
+    assert row["window"] == [2, 6] and [r["n"] for r in row["runs"]] == [2, 4]
+    got = compare_trials.main([str(short), str(b), "--windows", "5:7"])
+    assert got["rows"][0]["runs"][0] == {"n": 0} and got["rows"][0]["p"] == [None]
 
 
 def test_refusals_name_what_is_wrong(tmp_path):
