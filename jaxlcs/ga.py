@@ -26,7 +26,7 @@ Choices tagged [A] (SPEC §8.5):
   re-enabled link gets weight U[0, 1] (SNN) or U[-1, 1] (MLP).
 - The rate floor is `config.rate_min` rounded up to float32, so stored rates are >= rate_min;
   mu's ceiling `config.mu_max` (1 unless an ablation lowers it) is rounded down, so mu <= mu_max
-  (`population.rate_bounds`, which cover and birth share).
+  (`population.rate_bounds`, which the birth of covering networks shares).
 """
 
 from __future__ import annotations
