@@ -262,9 +262,9 @@ def experiment_parser(
     doc: str | None, quick_help: str, paper_help: str, population: bool = False
 ) -> argparse.ArgumentParser:
     """The options every experiment script shares: --quick/--paper, --seeds, --first-seed,
-    --trials, --out, --force, --no-progress; with `population`, also --N and --max-hidden (the
-    learner's population size and hidden-neuron cap, overriding the profile's) and the ablations
-    --eps0-abs and --mu-max. Scripts add their own on top."""
+    --trials, --out, --force, --no-progress, --snapshot-every; with `population`, also --N and
+    --max-hidden (the learner's population size and hidden-neuron cap, overriding the profile's)
+    and the ablations --eps0-abs and --mu-max. Scripts add their own on top."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawTextHelpFormatter)
     prof = ap.add_mutually_exclusive_group()
     prof.add_argument("--quick", action="store_true", help=f"{quick_help} (default)")
@@ -281,6 +281,15 @@ def experiment_parser(
     ap.add_argument("--out", type=Path, help="results folder")
     ap.add_argument("--force", action="store_true", help="rerun finished configurations")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument(
+        "--snapshot-every",
+        type=int,
+        dest="snapshot_every",
+        metavar="K",
+        help="also keep the run's checkpoint at every K explore + exploit trials, in "
+        "<out>/snapshots/<name>.trial<N>.ckpt (to look inside or replay the population of "
+        "that point)",
+    )
     if population:
         ap.add_argument("--N", type=int, help="population size")
         ap.add_argument("--max-hidden", type=int, dest="max_hidden", help="hidden-neuron cap")

@@ -8,7 +8,9 @@ Layout of an experiment's results folder `<out>/` (what `jaxlcs.plots` and the n
   `jaxlcs.metrics.summarise` dict per Table column);
 - `<name>_curves.npz`: every per-trial curve as an [S, T] array (`Run.results()` curve names);
 - `<name>.ckpt` while a configuration runs (resumed on restart), renamed `<name>.final.ckpt` when it
-  finishes, so the notebooks can look inside the final population.
+  finishes, so the notebooks can look inside the final population;
+- with `--snapshot-every K`, `snapshots/<name>.trial<N>.ckpt`: the run's checkpoint at every K
+  trials, to look inside or replay the population of that point.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from experiments.common import (
     machine_info,
     mean_std_text,
     read_json,
+    require_at_least,
     write_json,
     write_npz,
 )
@@ -192,14 +195,18 @@ def run_specs(
     progress: bool = True,
     probes: bool = True,
     first_seed: int = 0,
+    snapshot_every: int | None = None,
 ) -> dict:
     """Run every spec not finished earlier (resuming from its checkpoint), saving as it goes.
 
     A finished configuration is in `summary.json` and is skipped unless `force`; one finished with
     other settings (config, env and its params, trials, seeds) is rerun. A checkpoint for other
     settings is set aside and the configuration starts afresh. The seeds are
-    `first_seed .. first_seed + n_seeds - 1`.
+    `first_seed .. first_seed + n_seeds - 1`. With `snapshot_every` K, each configuration also
+    keeps its checkpoint at every K trials in `<out>/snapshots/<name>.trial<N>.ckpt` (`Run.run`).
     """
+    if snapshot_every is not None:
+        require_at_least("snapshot_every", snapshot_every, 1)
     if n_seeds < 1:
         raise ValueError(f"n_seeds must be at least 1, got {n_seeds}")
     if first_seed < 0:
@@ -242,7 +249,14 @@ def run_specs(
                 probes=probes,
                 env_params=spec.env_params,
             )
-        results = run.run(progress=progress, checkpoint=ckpt, desc=f"{spec.name} {spec.env}")
+        results = run.run(
+            progress=progress,
+            checkpoint=ckpt,
+            desc=f"{spec.name} {spec.env}",
+            snapshot_every=snapshot_every,
+            snapshot_dir=out / "snapshots" if snapshot_every is not None else None,
+            snapshot_name=spec.name,
+        )
         save_curves(out / f"{spec.name}_curves.npz", results)
         summary["configs"][spec.name] = summarise_config(results)
         write_json(summary_path, summary)
@@ -309,6 +323,8 @@ def run_profile(
     """`run_specs` with the seeds, trials and folder of the command line's profile, then the
     table. Profiles map "quick"/"paper" to at least {"seeds", "trials"}."""
     name, profile = profile_of(args, profiles)
+    if args.snapshot_every is not None:
+        require_at_least("--snapshot-every", args.snapshot_every, 1)
     specs = with_mu_max(with_phi(with_eps0_abs(specs, args), args), args)
     out = results_folder(experiment, args, name)
     summary = run_specs(
@@ -322,6 +338,7 @@ def run_profile(
         not args.no_progress,
         probes=profile.get("probes", True),
         first_seed=args.first_seed,
+        snapshot_every=args.snapshot_every,
     )
     return finish(summary, names, paper, out)
 

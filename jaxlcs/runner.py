@@ -594,13 +594,33 @@ class Run:
         checkpoint: str | os.PathLike | None = None,
         checkpoint_every: float = 300.0,
         desc: str | None = None,
+        snapshot_every: int | None = None,
+        snapshot_dir: str | os.PathLike | None = None,
+        snapshot_name: str = "run",
     ) -> dict:
         """Step until every seed has run its trials; returns `results()`.
 
         With `checkpoint`, the run saves itself there every `checkpoint_every` seconds and at the
         end (resume with `Run.load`). Without a progress bar, each of those saves prints one
         line (trials done, wall time), so that a run in the background shows it is moving.
+
+        With `snapshot_every` K (and `snapshot_dir`), the run also keeps a copy of itself at
+        every K explore + exploit trials (probes not counted),
+        `<snapshot_dir>/<snapshot_name>.trial<N>.ckpt`, saved when the slowest seed has finished
+        trial N (so with one seed, the population right after trial N, before its probe; with
+        several, the others may be a few trials on). Each is a checkpoint like
+        `checkpoint`'s: `Run.load` it to look inside or replay the population of that point
+        (`experiments.khepera_policy`, `experiments.inspect_population`). A resumed run saves
+        the snapshots it has not passed yet. Saving changes nothing in the run.
         """
+        if snapshot_every is not None:
+            if not isinstance(snapshot_every, int | np.integer) or snapshot_every < 1:
+                raise ValueError(
+                    f"snapshot_every must be an integer >= 1 (trials), got {snapshot_every!r}"
+                )
+            if snapshot_dir is None:
+                raise ValueError("snapshot_every needs snapshot_dir, the folder of the snapshots")
+            os.makedirs(snapshot_dir, exist_ok=True)
         start = time.perf_counter()
         last_save = start
         total = self.total_trials * len(self.seeds)
@@ -608,6 +628,14 @@ class Run:
 
         def done() -> int:
             return int(np.minimum(self.trials_done, self.total_trials).sum())
+
+        def slowest() -> int:  # explore + exploit trials (SPEC 1.1), not probes
+            return int(self.ee_done.min())
+
+        # The next snapshot: the first multiple of K past the trials the slowest seed has done.
+        next_snapshot = None
+        if snapshot_every is not None:
+            next_snapshot = (slowest() // snapshot_every + 1) * snapshot_every
 
         bar = tqdm(
             total=total,
@@ -620,6 +648,15 @@ class Run:
             ended = self.advance()
             if ended.size:
                 bar.update(ended.size)
+                if next_snapshot is not None and slowest() >= next_snapshot:
+                    self.wall_time += time.perf_counter() - start
+                    start = time.perf_counter()
+                    trials = slowest() // snapshot_every * snapshot_every
+                    path = os.path.join(snapshot_dir, f"{snapshot_name}.trial{trials}.ckpt")
+                    self.save(path)
+                    next_snapshot = trials + snapshot_every
+                    if not progress:
+                        print(f"{label}: {trials} trials, snapshot {path}", flush=True)
             now = time.perf_counter()
             if checkpoint is not None and now - last_save > checkpoint_every:
                 self.wall_time += now - start

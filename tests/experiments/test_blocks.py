@@ -58,10 +58,27 @@ def test_blocks_of_hand_made_curves():
 
 @pytest.fixture(scope="module")
 def finished(tmp_path_factory):
-    """A tiny finished grid TCS run (2 seeds): curves, summary and final checkpoint."""
+    """A tiny finished grid TCS run (2 seeds): curves, summary, final checkpoint and snapshots
+    after 4 and 8 trials."""
     out = tmp_path_factory.mktemp("blocks") / "tcs"
-    grid_tcs.main([*TINY, "--net", "mlp", "--out", str(out)])
+    grid_tcs.main([*TINY, "--net", "mlp", "--out", str(out), "--snapshot-every", "4"])
     return out
+
+
+def test_snapshots_of_an_experiment_hold_its_first_trials(finished):
+    snaps = finished / "snapshots"
+    assert sorted(p.name for p in snaps.iterdir()) == ["mlp.trial4.ckpt", "mlp.trial8.ckpt"]
+    whole = blocks.main([str(finished), "--every", "2"])  # snapshots are no configuration
+    assert whole["source"] == str(finished / "mlp_curves.npz")
+    early = blocks.main([str(snaps / "mlp.trial4.ckpt"), "--every", "2"])
+    # At least 4 explore + exploit trials (the slowest seed's; the other may be a trial on):
+    # the first 2 exploit trials, the whole run's first block.
+    for seed in ("0", "1"):
+        row = early["seeds"][seed][0]
+        assert row["exploit_trials"] == [0, 2]
+        assert row["steps_mean"] == whole["seeds"][seed][0]["steps_mean"]
+    with pytest.raises(ValueError, match="--snapshot-every must be >= 1, got 0"):
+        grid_tcs.main([*TINY, "--out", str(finished.parent / "x"), "--snapshot-every", "0"])
 
 
 def test_blocks_of_a_finished_tcs_run_and_of_its_checkpoint(finished, tmp_path, capsys):

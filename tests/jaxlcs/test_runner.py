@@ -148,6 +148,48 @@ def test_periodic_checkpoints_print_a_line_without_a_progress_bar(tmp_path, caps
     assert capsys.readouterr().out == ""
 
 
+def test_snapshots_hold_the_run_after_every_k_trials_and_change_nothing(tmp_path):
+    cfg = _cfg("snn", tcs=True, theta_ga=5.0)
+    plain = _run(cfg, [4], 6)
+    plain.run(progress=False)
+    snap = _run(cfg, [4], 6)
+    snap.run(progress=False, snapshot_every=2, snapshot_dir=tmp_path / "s", snapshot_name="x")
+    assert sorted(p.name for p in (tmp_path / "s").iterdir()) == [
+        f"x.trial{n}.ckpt" for n in (2, 4, 6)
+    ]
+    assert _curves(snap, 0) == _curves(plain, 0)  # saving changed nothing
+    _assert_trees_equal(jax.device_get(snap.state), jax.device_get(plain.state))
+    assert plain.counters["ga_events"][0] > 0
+    # The snapshot of trial 2 is the state right after trial 2, one step at a time ...
+    stepped = _run(cfg, [4], 6)
+    while stepped.ee_done[0] < 2:
+        stepped.step()
+    at2 = Run.load(tmp_path / "s" / "x.trial2.ckpt")
+    assert at2.ee_done.tolist() == [2] and at2.trials_done.tolist() == stepped.trials_done.tolist()
+    _assert_trees_equal(jax.device_get(at2.state), jax.device_get(stepped.state))
+    assert _curves(at2, 0) == _curves(stepped, 0)
+    # ... and continuing it is the uninterrupted run; a resumed run saves the snapshots ahead.
+    at2.run(progress=False, snapshot_every=2, snapshot_dir=tmp_path / "r", snapshot_name="x")
+    assert _curves(at2, 0) == _curves(plain, 0)
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["x.trial4.ckpt", "x.trial6.ckpt"]
+    # With several seeds, a snapshot is saved once the slowest has done its trials.
+    two = _run(cfg, [4, 5], 4)
+    two.run(progress=False, snapshot_every=3, snapshot_dir=tmp_path / "t")
+    assert sorted(p.name for p in (tmp_path / "t").iterdir()) == ["run.trial3.ckpt"]
+    assert Run.load(tmp_path / "t" / "run.trial3.ckpt").ee_done.min() == 3
+
+
+def test_snapshot_arguments_are_checked(tmp_path):
+    run = _run(_cfg("mlp"), [0], 2)
+    with pytest.raises(ValueError, match="snapshot_every must be an integer >= 1 .* got 0"):
+        run.run(progress=False, snapshot_every=0, snapshot_dir=tmp_path)
+    with pytest.raises(ValueError, match="snapshot_every must be an integer >= 1 .* got 1.5"):
+        run.run(progress=False, snapshot_every=1.5, snapshot_dir=tmp_path)
+    with pytest.raises(ValueError, match="snapshot_every needs snapshot_dir"):
+        run.run(progress=False, snapshot_every=2)
+    assert run.trials_done.tolist() == [0]  # refused before any step
+
+
 def test_goal_curves_tell_goal_from_cap():
     """<kind>_goal: a grid trial ends at the goal or at the cap, never both."""
     # Coarse steps and a 10-move cap (optimum 4 moves), so that both endings occur.
