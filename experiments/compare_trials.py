@@ -113,10 +113,15 @@ def floor_trials(run: dict, policies: list[str], n_trials: int, column: str) -> 
             f"--floor: the floors are Khepera policies; {run['label']} ran on {blob['env']!r}"
         )
     config = blob["config"]
-    timeout = int(config.timeout) if config.tcs else khepera.TIMEOUT
+    if not config.tcs:  # the floors count [M] formations of the TCS timeout (khepera --reference)
+        raise ValueError(
+            f"--floor: the floors are TCS [M] formations; {run['label']} ran without TCS"
+        )
     out = {}
     for p in policies:
-        report = khepera.reference_report(blob["env_params"], n_trials, timeout, policy=p)
+        report = khepera.reference_report(
+            blob["env_params"], n_trials, int(config.timeout), policy=p
+        )
         out[p] = np.asarray(report[key], float)
     return out
 

@@ -68,11 +68,11 @@ def test_refusals_name_what_is_wrong(tmp_path):
         compare_trials.main([str(a), "--floor", "forward"])
 
 
-def _checkpoint(path, env="khepera"):
+def _checkpoint(path, env="khepera", tcs=True):
     blob = {
         "env": env,
         "env_params": "the run's params",
-        "config": SimpleNamespace(tcs=True, timeout=17),
+        "config": SimpleNamespace(tcs=tcs, timeout=17),
         "seeds": [3],
         "curves": [{"exploit_formations": np.array([10.0, 11, 12, 40, 50])}],
     }
@@ -115,3 +115,6 @@ def test_floors_run_on_the_runs_params_and_timeout(tmp_path, monkeypatch):
     grid = _checkpoint(tmp_path / "grid.ckpt", env="gridworld")
     with pytest.raises(ValueError, match="ran on 'gridworld'"):
         compare_trials.main([str(grid), "--floor", "forward"])
+    plain = _checkpoint(tmp_path / "plain.ckpt", tcs=False)
+    with pytest.raises(ValueError, match="plain.ckpt ran without TCS"):
+        compare_trials.main([str(plain), "--floor", "forward"])
