@@ -126,10 +126,12 @@ def merge_entries(name: str, parts: Sequence[tuple[Path, dict, dict]]) -> dict:
 
 def merge_curves(paths: Sequence[Path], out: Path) -> None:
     loaded = [np.load(p) for p in paths]
-    keys = loaded[0].files
-    for p, c in zip(paths, loaded, strict=True):
-        if set(c.files) != set(keys):
-            raise ValueError(f"{p}: other curves than {paths[0]}")
+    # Curves a folder lacks (one run before a curve was added, e.g. the TCS drop curves) are
+    # left out of the merge, said so; the rest must agree in shape.
+    keys = [k for k in loaded[0].files if all(k in c.files for c in loaded)]
+    partial = sorted({k for c in loaded for k in c.files} - set(keys))
+    if partial:
+        print(f"{out.name}: leaving out curves not in every folder: {', '.join(partial)}")
     arrays = {}
     for k in keys:
         try:

@@ -427,6 +427,10 @@ class Run:
         counter_names = ["ga_events", "growth_refused", "removal_refused"]
         counter_names += self._step_counter_names
         self.counters = {name: np.zeros(s_count, np.int64) for name in counter_names}
+        # The drops per reason of each seed's trial so far (a trial's end is always the last
+        # step of an `advance` call for its seed, so a call's counts belong to one trial).
+        self._drop_columns = [self._step_counter_names.index(r) for r in tcs.DROPS if config.tcs]
+        self.trial_drops = np.zeros((s_count, len(self._drop_columns)), np.int64)
         self.curves: list[dict[str, list]] = [
             {
                 "explore_steps": [],
@@ -438,6 +442,13 @@ class Run:
                 **{f"{k}_goal": [] for k in ("explore", "exploit", "probe")},
                 **(
                     {f"{k}_formations": [] for k in ("explore", "exploit", "probe")}
+                    if config.tcs
+                    else {}
+                ),
+                # under TCS, each trial's drops of the set in control per reason (tcs.DROPS):
+                # its [M] formations are 1 + their sum
+                **(
+                    {f"{k}_{r}": [] for k in ("explore", "exploit", "probe") for r in tcs.DROPS}
                     if config.tcs
                     else {}
                 ),
@@ -488,6 +499,7 @@ class Run:
         self.steps_taken += int(n_steps)
         for j, name in enumerate(self._step_counter_names):
             self.counters[name] += counts[:, j]
+        self.trial_drops += counts[:, self._drop_columns]
         events = out.ga & active[:, None]
         if events.any():
             self._run_ga(events, out.parents)
@@ -570,6 +582,10 @@ class Run:
                 c[f"{kind}_goal"].append(bool(out.goal[s]))
             if self.config.tcs:
                 c[f"{kind}_formations"].append(int(out.formations[s]))
+                for j, r in enumerate(tcs.DROPS):
+                    if f"{kind}_{r}" in c:  # not in curves from before the drop curves
+                        c[f"{kind}_{r}"].append(int(self.trial_drops[s, j]))
+            self.trial_drops[s] = 0
             if mode == xcsf.PROBE:
                 opt = int(out.opt[s])
                 optimal = probe_optimal(
@@ -779,6 +795,7 @@ class Run:
             "ee_done": self.ee_done,
             "steps_taken": self.steps_taken,
             "counters": self.counters,
+            "trial_drops": self.trial_drops,
             "curves": self.curves,
             "wall_time": self.wall_time,
         }
@@ -847,5 +864,7 @@ class Run:
             **blob["counters"],
         }
         run.curves = blob["curves"]
+        # Checkpoints from before the drop curves lack them (and their trial's drops so far).
+        run.trial_drops = blob.get("trial_drops", run.trial_drops)
         run.wall_time = blob["wall_time"]
         return run

@@ -47,6 +47,8 @@ REASONS = (
     "drop_roulette",
     "drop_forced",
 )
+# The reasons that drop the set in control: a TCS trial forms 1 + their count of [M].
+DROPS = tuple(r for r in REASONS if r.startswith("drop_"))
 
 
 def resolve(

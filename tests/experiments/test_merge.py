@@ -64,3 +64,20 @@ def test_merge_refuses_what_does_not_join(folders, tmp_path):
     (other / "summary.json").write_text(json.dumps(summary))
     with pytest.raises(ValueError, match=r"other settings .*config\.N"):
         merge.main([s0, str(other), "--out", str(tmp_path / "d")])
+
+
+def test_a_curve_one_folder_lacks_is_left_out_and_said(folders, tmp_path, capsys):
+    """A folder run before a curve existed (e.g. the TCS drop curves) still merges."""
+    old = tmp_path / "old"
+    shutil.copytree(folders / "s1", old)
+    with np.load(old / "mlp_curves.npz") as f:
+        arrays = {k: f[k] for k in f.files if k != "explore_goal"}
+    np.savez(old / "mlp_curves.npz", **arrays)
+    out = tmp_path / "m"
+    capsys.readouterr()
+    merge.main([str(folders / "s0"), str(old), "--out", str(out)])
+    assert "leaving out curves not in every folder: explore_goal" in capsys.readouterr().out
+    b, m = np.load(folders / "both" / "mlp_curves.npz"), np.load(out / "mlp_curves.npz")
+    assert set(m.files) == set(b.files) - {"explore_goal"}
+    for k in m.files:
+        np.testing.assert_array_equal(m[k], b[k], err_msg=k)

@@ -225,6 +225,18 @@ def test_exploit_tcs_counters_agree_with_the_exploit_curves():
             assert 0 <= c[f"exploit_{name}"][i] <= c[name][i]
         # Explore trials resolve sets too, so the totals are larger.
         assert sum(int(c[r][i]) for r in tcs.REASONS) > resolved
+        # Trial by trial: each trial's formations are 1 + its drops, per kind of trial, and the
+        # per-trial drops add up to the counters (exploit ones, and all kinds together).
+        cur = run.curves[i]
+        for kind in ("explore", "exploit", "probe"):
+            per_trial = np.array([cur[f"{kind}_{r}"] for r in tcs.DROPS])
+            assert per_trial.shape == (4, len(cur[f"{kind}_formations"]))
+            np.testing.assert_array_equal(1 + per_trial.sum(0), cur[f"{kind}_formations"])
+        for r in tcs.DROPS:
+            assert sum(cur[f"exploit_{r}"]) == c[f"exploit_{r}"][i]
+            every = sum(sum(cur[f"{k}_{r}"]) for k in ("explore", "exploit", "probe"))
+            assert every == c[r][i]
+    assert tcs.DROPS == ("drop_none_match", "drop_timeout", "drop_roulette", "drop_forced")
 
 
 @pytest.mark.parametrize("tcs", [False, True])
