@@ -1,12 +1,13 @@
 """experiments.snapshots: where a TCS run's [M] formations come from, window by window."""
 
+import dataclasses
 import pickle
 import shutil
 
 import numpy as np
 import pytest
 
-from experiments import grid_nxcsf, grid_tcs, snapshots
+from experiments import grid_tcs, snapshots
 
 ONE = ["--trials", "12", "--N", "60", "--seeds", "1", "--max-hidden", "4", "--no-progress"]
 
@@ -63,7 +64,10 @@ def test_refusals(run_folder, tmp_path):
     with pytest.raises(ValueError, match="no snapshots of 'snn'; it has"):
         snapshots.main([str(two), "--name", "snn"])
     plain = tmp_path / "plain"
-    grid_nxcsf.main([*ONE, "--trials", "4", "--net", "mlp", "--out", str(plain),
-                     "--snapshot-every", "2"])  # fmt: skip
+    plain.mkdir()
+    with open(two / "mlp.trial4.ckpt", "rb") as f:
+        blob = pickle.load(f)
+    blob["config"] = dataclasses.replace(blob["config"], tcs=False)
+    (plain / "mlp.trial4.ckpt").write_bytes(pickle.dumps(blob))
     with pytest.raises(ValueError, match="run without TCS"):
         snapshots.main([str(plain)])
