@@ -10,7 +10,9 @@ configurations, or a `<name>.ckpt` / `<name>.final.ckpt` file. A folder's config
 from `<name>_curves.npz` when it finished, else from its `<name>.ckpt`. Per block, per seed:
 
 - exploit trials: mean and median steps (moves on the grid, control periods on Khepera), the mean
-  [M] formations under TCS, and the share that reached the goal; with `--within F`, also how many
+  [M] formations under TCS and, in runs that record them, the mean drops of the set in control
+  per reason (the table shows the forced ones, a Khepera bump, and the timeouts; the JSON all
+  four, `drop_*_mean`), and the share that reached the goal; with `--within F`, also how many
   reached the goal within F formations (eq. 7 pays the goal's set more than ε0 = 5 only up to
   about 11 formations at φ = 0.45);
 - probes, where the run has them: the share optimal (`jaxlcs.runner.probe_optimal`), the share
@@ -41,7 +43,7 @@ from experiments.common import (
     require_at_least,
     write_json,
 )
-from jaxlcs import metrics
+from jaxlcs import metrics, tcs
 
 STATE_COLUMNS = ("mu", "connected", "macroclassifiers")
 
@@ -137,6 +139,10 @@ def seed_blocks(
         if forms is not None and len(forms) >= hi:
             f = np.asarray(forms[lo:hi], float)
             row["formations_mean"] = float(f.mean())
+        for r in tcs.DROPS:  # curves since the per-trial drops were recorded
+            d = curves.get(f"exploit_{r}")
+            if d is not None and len(d) >= hi:
+                row[f"{r}_mean"] = float(np.asarray(d[lo:hi], float).mean())
         if goal is not None and len(goal) >= hi:
             g = np.asarray(goal[lo:hi], bool)
             row["goal_share"] = float(g.mean())
@@ -172,6 +178,8 @@ TEXT_COLUMNS = (
     ("steps", lambda r: _fmt(r["steps_mean"])),
     ("median", lambda r: _fmt(r["steps_median"])),
     ("[M]", lambda r: _fmt(r.get("formations_mean"))),
+    ("forced", lambda r: _fmt(r.get("drop_forced_mean"), 3)),
+    ("timeout", lambda r: _fmt(r.get("drop_timeout_mean"), 3)),
     ("goal", lambda r: _fmt(r.get("goal_share"), 2)),
     ("goal within F", lambda r: _fmt(r.get("goal_within"))),
     ("probe optimal", lambda r: _fmt(r.get("probe_optimal"), 2)),

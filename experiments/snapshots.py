@@ -19,10 +19,12 @@ window between consecutive snapshots (the first from trial 0) and per seed, the 
 
 Formations = 1 + the four drops, trial for trial, so the columns decompose a rise or fall of the
 [M] curve. (Runs since the drop curves were added also record each trial's drops,
-`exploit_drop_forced` etc., for `experiments.compare_trials --column`; the snapshots give the
-same per window for runs from before, and the population beside it.) A window's figures are those of the seed's own trials in it (with several seeds, a
+`exploit_drop_forced` etc., for `experiments.blocks` and `experiments.compare_trials
+--column`; the snapshots give the same per window for runs from before, and the population
+beside it.) A window's figures are those of the seed's own trials in it. With several seeds, a
 snapshot is saved once the slowest has finished trial N, and the others may be a trial or two
-on: their windows differ by those trials).
+on, or part-way through a trial whose drops the counters already hold: for them 1 + the drops
+may exceed the formations by that partial trial's.
 """
 
 from __future__ import annotations

@@ -19,6 +19,8 @@ def test_blocks_of_hand_made_curves():
         "exploit_steps": np.arange(1, 11),
         "exploit_formations": np.array([1, 2, 3, 30, 5, 6, 7, 8, 12, 11]),
         "exploit_goal": np.array([1, 1, 0, 1, 1, 1, 1, 1, 1, 0], bool),
+        "exploit_drop_forced": np.array([0, 1, 1, 20, 2, 3, 4, 5, 8, 6]),
+        "exploit_drop_timeout": np.array([0, 0, 1, 9, 2, 2, 2, 2, 3, 4]),
         "probe_optimal": np.array([0, 1, 1, 0, 1, 1, 1, 1, 0, 1], bool),
         "probe_goal": np.array([1, 1, 1, 0, 1, 1, 1, 1, 1, 1], bool),
         "probe_opt": np.full(10, 28),
@@ -35,6 +37,9 @@ def test_blocks_of_hand_made_curves():
     assert [r["steps_median"] for r in rows] == [2.5, 6.5, 9.5]
     assert [r["formations_mean"] for r in rows] == [9.0, 6.5, 11.5]
     assert [r["goal_share"] for r in rows] == [0.75, 1.0, 0.5]
+    assert [r["drop_forced_mean"] for r in rows] == [5.5, 3.5, 7.0]
+    assert [r["drop_timeout_mean"] for r in rows] == [2.5, 2.0, 3.5]
+    assert "drop_roulette_mean" not in rows[0]  # a curve the run does not have
     # Within 11 formations and at the goal: trials 0, 1 (2 is not at the goal, 3 takes 30);
     # 4-7; trial 8 takes 12, trial 9 is not at the goal.
     assert [r["goal_within"] for r in rows] == [2, 4, 0]
