@@ -108,7 +108,7 @@ def _spans(n: int, every: int) -> list[tuple[int, int]]:
     return [(lo, min(lo + every, n)) for lo in range(0, n, every)]
 
 
-def _state_at(curves: dict, ee_trial: int) -> dict:
+def state_at(curves: dict, ee_trial: int) -> dict:
     """The recorded population statistics at the last record at or before `ee_trial` explore +
     exploit trials (NaN before the first)."""
     at = np.asarray(curves.get("stats_trial", ()), int)
@@ -160,7 +160,7 @@ def seed_blocks(
                 block = {k: np.asarray(curves[k][lo:hi]) for k in metrics.PROBE_CURVES}
                 fewest = metrics.optimal_probes(block, timeout, "formations")
                 row["probe_fewest"] = float(fewest.mean())
-        row.update(_state_at(curves, 2 * hi))
+        row.update(state_at(curves, 2 * hi))
         rows.append(row)
     return rows
 

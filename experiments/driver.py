@@ -205,8 +205,6 @@ def run_specs(
     `first_seed .. first_seed + n_seeds - 1`. With `snapshot_every` K, each configuration also
     keeps its checkpoint at every K trials in `<out>/snapshots/<name>.trial<N>.ckpt` (`Run.run`).
     """
-    if snapshot_every is not None:
-        require_at_least("snapshot_every", snapshot_every, 1)
     if n_seeds < 1:
         raise ValueError(f"n_seeds must be at least 1, got {n_seeds}")
     if first_seed < 0:

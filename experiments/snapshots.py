@@ -36,11 +36,11 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.blocks import state_at
 from experiments.common import format_table, read_checkpoint, write_json
+from jaxlcs import tcs
 
-DROPS = ("drop_forced", "drop_timeout", "drop_none_match", "drop_roulette")
-COUNTED = (*DROPS, "continue_split", "action_switches")
-STATE = ("mu", "connected", "macroclassifiers")
+COUNTED = (*tcs.DROPS, "continue_split", "action_switches")
 _SNAPSHOT = re.compile(r"^(?P<name>.+)\.trial(?P<trials>\d+)\.ckpt$")
 
 
@@ -66,12 +66,6 @@ def snapshot_files(folder: Path, name: str | None = None) -> tuple[str, list[tup
     if name not in found:
         raise ValueError(f"{folder} holds no snapshots of {name!r}; it has {sorted(found)}")
     return name, sorted(found[name])
-
-
-def _state_at(curves: dict, trials: int) -> dict:
-    at = np.asarray(curves.get("stats_trial", ()), int)
-    i = int(np.searchsorted(at, trials, side="right")) - 1
-    return {k: float(curves[k][i]) if i >= 0 and k in curves else np.nan for k in STATE}
 
 
 def windows(snapshots: list[tuple[int, dict]]) -> dict[int, list[dict]]:
@@ -102,7 +96,7 @@ def windows(snapshots: list[tuple[int, dict]]) -> dict[int, list[dict]]:
             }
             for k in COUNTED:
                 row[k] = float(counts[k][i] - prev_counts[k][i]) / n if n else np.nan
-            row.update(_state_at(c, int(blob["ee_done"][i])))
+            row.update(state_at(c, int(blob["ee_done"][i])))
             out[seed].append(row)
             prev_exploit[i], prev_ee[i] = hi, int(blob["ee_done"][i])
         prev_counts = counts

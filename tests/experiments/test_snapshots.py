@@ -7,7 +7,8 @@ import shutil
 import numpy as np
 import pytest
 
-from experiments import grid_tcs, snapshots
+from experiments import blocks, grid_tcs, snapshots
+from jaxlcs import tcs
 
 ONE = ["--trials", "12", "--N", "60", "--seeds", "1", "--max-hidden", "4", "--no-progress"]
 
@@ -36,7 +37,7 @@ def test_windows_decompose_the_formations_of_each_exploit_trial(run_folder):
         assert r["formations"] == pytest.approx(forms[lo:hi].mean())
         assert r["steps"] == pytest.approx(steps[lo:hi].mean())
         # The counters and the curves are recorded apart: one [M] at the start, one per drop.
-        drops = sum(r[k] for k in snapshots.DROPS)
+        drops = sum(r[k] for k in tcs.DROPS)
         assert r["formations"] == pytest.approx(1 + drops)
         assert r["drop_forced"] == 0  # nothing forces a drop on the grid
     assert sum(r["drop_timeout"] + r["drop_none_match"] + r["drop_roulette"] for r in rows) > 0
@@ -46,8 +47,8 @@ def test_windows_decompose_the_formations_of_each_exploit_trial(run_folder):
     for k in snapshots.COUNTED:
         assert sum(2 * r[k] for r in rows) == pytest.approx(final[f"exploit_{k}"][0])
     with np.load(run_folder / "mlp_curves.npz") as f:
-        final_stats = {k: f[k][0][-1] for k in snapshots.STATE}
-    assert {k: rows[-1][k] for k in snapshots.STATE} == pytest.approx(final_stats)
+        final_stats = {k: f[k][0][-1] for k in blocks.STATE_COLUMNS}
+    assert {k: rows[-1][k] for k in blocks.STATE_COLUMNS} == pytest.approx(final_stats)
 
 
 def test_refusals(run_folder, tmp_path):
