@@ -648,6 +648,14 @@ class Run:
         def slowest() -> int:  # explore + exploit trials (SPEC 1.1), not probes
             return int(self.ee_done.min())
 
+        def bank_wall_time() -> float:
+            """Add the time since `start` to `wall_time` before a save (which records it)."""
+            nonlocal start
+            now = time.perf_counter()
+            self.wall_time += now - start
+            start = now
+            return now
+
         # The next snapshot: the first multiple of K past the trials the slowest seed has done.
         next_snapshot = None
         if snapshot_every is not None:
@@ -665,20 +673,16 @@ class Run:
             if ended.size:
                 bar.update(ended.size)
                 if next_snapshot is not None and slowest() >= next_snapshot:
-                    self.wall_time += time.perf_counter() - start
-                    start = time.perf_counter()
+                    bank_wall_time()
                     trials = slowest() // snapshot_every * snapshot_every
                     path = os.path.join(snapshot_dir, f"{snapshot_name}.trial{trials}.ckpt")
                     self.save(path)
                     next_snapshot = trials + snapshot_every
                     if not progress:
                         print(f"{label}: {trials} trials, snapshot {path}", flush=True)
-            now = time.perf_counter()
-            if checkpoint is not None and now - last_save > checkpoint_every:
-                self.wall_time += now - start
-                start = now
+            if checkpoint is not None and time.perf_counter() - last_save > checkpoint_every:
+                last_save = bank_wall_time()
                 self.save(checkpoint)
-                last_save = now
                 if not progress:
                     print(
                         f"{label}: {done()} of {total} trials, {self.wall_time:.0f} s; "
@@ -686,7 +690,7 @@ class Run:
                         flush=True,
                     )
         bar.close()
-        self.wall_time += time.perf_counter() - start
+        bank_wall_time()
         if checkpoint is not None:
             self.save(checkpoint)
         return self.results()
