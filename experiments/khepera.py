@@ -8,7 +8,7 @@ whose links are enabled with p = 0.5, mu psi tau ~ U(0, 0.02] and omega ~ U(0, 1
 phi 0.45, rho 0.005. The paper gives no Khepera timeout; 200 control periods (as the other
 continuous tasks) is our reading [A], `--timeout` changes it. `--phi` changes the reward's
 discount (an ablation: over ~75 formations the paper's 0.45 leaves e^(-0.45 * 75) * 1000, about
-2e-12, of the goal's reward; README, Khepera). `--control-period` sets the seconds per action
+2e-12, of the goal's reward; docs/khepera.md). `--control-period` sets the seconds per action
 (SPEC 5.5 [A], 64 ms by default; an ablation: eq. 7's e^(-rho * t_i) counts periods, so longer
 ones discount the same drive less), keeping the timeout, the trial cap and the bump's reverse cap
 at their lengths in seconds. A bump ends the action set (SPEC 5.5); `--bumper-half-width` sets

@@ -554,7 +554,7 @@ class Run:
         if by_seed is None:
             # A seed's call costs about the same whatever S is (5 ms at N = 20000, 1.3-2.6 ms
             # at N = 2000), one call for all about S/2 of them at N = 20000 (each GA call timed
-            # both ways from the same state; README, engine benchmark): seed by seed while at
+            # both ways from the same state; docs/benchmarks.md): seed by seed while at
             # most half of the seeds insert.
             by_seed = 2 * rounds <= share
         if not by_seed:

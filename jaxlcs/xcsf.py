@@ -322,12 +322,12 @@ def identical(
     a time, in as many rounds as the most crowded offspring needs (one, unless hashes collide).
     Same result as comparing everyone, at a fraction of the reads: at N = 20000 the full
     comparison was nearly all of a GA call's insertion, and hashing every weight then 43% of
-    what remained (README, engine benchmark).
+    what remained (docs/benchmarks.md).
 
     With `seed` (and `rows`), `net` has a leading seed axis and seed `seed`'s classifiers are
     compared (`rates`, `rows` and `hashes` are that seed's): the candidates are gathered from
     the batched arrays. Slicing the seed's networks out first made the check ~10x slower at
-    N = 20000 (`Run._insert_at`; README, engine benchmark)."""
+    N = 20000 (`Run._insert_at`; docs/benchmarks.md)."""
     if rows is None:
         if seed is not None:
             raise ValueError("identical: seed needs rows (the hashed comparison)")
