@@ -30,7 +30,7 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, FancyArrowPatch, Patch
 
-from jaxlcs import metrics, snn, xcsf
+from jaxlcs import metrics, snn, tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import DONT_MATCH, N_OUTPUTS, Population
 
@@ -207,6 +207,63 @@ def plot_steps(ax, curves: dict, optimum: float | None = None, window: int = 25)
         twin.set_ylabel("discrete steps", color="C1")
         ax.plot([], [], color="C1", label="discrete steps (right)")
     ax.legend(fontsize="small")
+
+
+DROP_LABELS = {
+    "drop_forced": "forced (a bump)",
+    "drop_timeout": "timeout",
+    "drop_none_match": "no member matches",
+    "drop_roulette": "roulette picked [D]",
+}
+
+
+def plot_drops(curves: dict, window: int = 25, title: str | None = None) -> Figure:
+    """Where a TCS run's exploit [M] formations come from (SPEC 4.5-4.7): per block of `window`
+    exploit trials, (left) the formations per trial stacked as the start's [M] plus the drops of
+    each reason (`exploit_drop_*` curves; forced is a Khepera bump, SPEC 5.5), with the recorded
+    formations as a black line over them, and (right) each reason's drops per 1000 discrete
+    steps (control periods on Khepera), which tells longer trials from more frequent drops.
+    Means over seeds. Raises ValueError naming what is missing when the curves have no
+    formations or no per-trial drops (runs from before the drops were recorded)."""
+    names = [f"exploit_{r}" for r in tcs.DROPS]
+    missing = [k for k in ["exploit_formations", "exploit_steps", *names] if not _has(curves, k)]
+    if missing:
+        raise ValueError(
+            f"plot_drops needs the TCS curves {missing} (runs since the per-trial drops were "
+            "recorded; `experiments.snapshots` splits older runs that kept snapshots)"
+        )
+    window = int(window)
+    if window < 1:
+        raise ValueError(f"window must be >= 1 (exploit trials), got {window}")
+
+    def sums(key: str) -> np.ndarray:  # [blocks]: per block, summed over its trials, seed mean
+        y = np.atleast_2d(np.asarray(curves[key], float))
+        return np.nanmean(block_mean(y, window), axis=0)
+
+    forms = np.atleast_2d(curves["exploit_formations"])
+    x = exploit_trials(forms.shape[-1], window)
+    drops = [sums(k) for k in names]
+    labels = [DROP_LABELS.get(r, r) for r in tcs.DROPS]
+    fig = Figure(figsize=(11, 4), layout="constrained")
+    left, right = fig.subplots(1, 2)
+    colors = [f"C{i}" for i in range(len(drops) + 1)]  # the same reason, the same colour
+    left.stackplot(
+        x, np.ones_like(x), *drops, labels=["the start's [M]", *labels], colors=colors, alpha=0.8
+    )
+    left.plot(x, sums("exploit_formations"), "k-", lw=1.5, label="[M] formations (recorded)")
+    left.set_xlabel("trials")
+    left.set_ylabel("per exploit trial")
+    left.legend(fontsize="small")
+    steps = sums("exploit_steps")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for d, label, color in zip(drops, labels, colors[1:], strict=True):
+            right.plot(x, 1000 * d / steps, label=label, color=color)
+    right.set_xlabel("trials")
+    right.set_ylabel("drops per 1000 steps")
+    right.legend(fontsize="small")
+    if title:
+        fig.suptitle(title)
+    return fig
 
 
 def _stat_x(curves: dict) -> np.ndarray:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
-from jaxlcs import metrics, plots, snn, xcsf
+from jaxlcs import metrics, plots, snn, tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import empty, random_networks
 from jaxlcs.runner import STAT_NAMES
@@ -64,6 +64,32 @@ def test_steps_figures_use_recorded_optimum(tmp_path):
     np.testing.assert_allclose(ax.get_lines()[-1].get_ydata(), 18.0)
     exp = plots.Experiment(tmp_path, {"configs": {"a": {}}}, {"a": c})
     assert len(plots.plot_steps_compared(exp, optimum=18.6).axes[0].get_lines()) == 2
+
+
+def test_drops_figure_splits_the_formations_and_gives_rates_per_1000_steps():
+    rng = np.random.default_rng(3)
+    seeds, exploit, window = 2, 12, 4
+    drops = {r: rng.integers(0, 5, (seeds, exploit)).astype(float) for r in tcs.DROPS}
+    c = curves(seeds, exploit, tcs=True)
+    c["exploit_formations"] = 1 + sum(drops.values())  # SPEC 4.5-4.7: 1 + the drops
+    c.update({f"exploit_{r}": d for r, d in drops.items()})
+    fig = plots.plot_drops(c, window, title="t")
+    left, right = fig.axes
+
+    def per_block(a):  # [S, T] -> block means of `window` trials, mean over seeds
+        return a.reshape(seeds, exploit // window, window).mean(axis=(0, 2))
+
+    np.testing.assert_allclose(left.get_lines()[0].get_ydata(), per_block(c["exploit_formations"]))
+    steps = per_block(c["exploit_steps"])
+    assert [ln.get_label() for ln in right.get_lines()] == [plots.DROP_LABELS[r] for r in tcs.DROPS]
+    for line, r in zip(right.get_lines(), tcs.DROPS, strict=True):
+        np.testing.assert_allclose(line.get_ydata(), 1000 * per_block(drops[r]) / steps)
+    np.testing.assert_allclose(line.get_xdata(), plots.exploit_trials(exploit, window))
+    del c["exploit_drop_forced"]
+    with pytest.raises(ValueError, match="exploit_drop_forced"):
+        plots.plot_drops(c)
+    with pytest.raises(ValueError, match="window"):
+        plots.plot_drops({**c, "exploit_drop_forced": drops["drop_forced"]}, 0)
 
 
 def test_comparison_table_p_values_and_paper_columns():

@@ -25,6 +25,7 @@ from nbformat.v4 import new_code_cell
 import envs
 from experiments import grid_nxcsf, grid_qlearning
 from experiments.common import write_json
+from jaxlcs import tcs as tcs_rules
 from jaxlcs.baselines import qlearning
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import random_networks
@@ -41,6 +42,7 @@ FAMILIES = {  # notebook -> (configs, TCS curves)
 }
 # Notebooks given a population checkpoint to look inside (the others show they skip without one).
 CHECKPOINTS = {"grid_nxcsf": "gridworld"}
+DROPS = {"khepera"}  # notebooks that also draw each configuration's drops (plots.plot_drops)
 SEEDS, EXPLOIT, RECORDS = 2, 60, 6
 
 
@@ -57,8 +59,9 @@ def fake_run_results(net: str, tcs: bool, rng: np.random.Generator) -> dict:
             "stats_trial": np.arange(1, RECORDS + 1) * 50,
             **{n: rng.random(RECORDS) for n in STAT_NAMES},
         }
-        if tcs:
-            curves["exploit_formations"] = rng.integers(1, 8, EXPLOIT)
+        if tcs:  # formations = 1 + the drops of the set in control (SPEC 4.5-4.7)
+            drops = {f"exploit_{r}": rng.integers(0, 3, EXPLOIT) for r in tcs_rules.DROPS}
+            curves.update(drops, exploit_formations=1 + sum(drops.values()))
         seeds.append(
             {
                 "seed": s,
@@ -212,7 +215,10 @@ def run_and_count_figures(tmp_path, notebook, checkpoint_env=None, kernel=None):
     nb = execute(notebook, kernel, RESULTS=str(folder), RESOLUTION=8)
     configs = FAMILIES.get(notebook, (["a", "b"], False))[0]
     inspect = 3 if checkpoint_env else 0  # policy map, action set, spike raster
-    assert len(outputs(nb, "image/png")) == len(configs) + inspect
+    drops = len(configs) if notebook in DROPS else 0
+    assert len(outputs(nb, "image/png")) == len(configs) + inspect + drops
+    if notebook in DROPS:  # a run without --snapshot-every: the snapshot cell says so
+        assert "has no snapshots/" in stream_text(nb)
     assert any("| metric |" in o["data"]["text/markdown"] for o in outputs(nb, "text/markdown"))
 
 
