@@ -41,7 +41,7 @@ from experiments.common import format_table, read_checkpoint, write_json
 from jaxlcs import tcs
 
 COUNTED = (*tcs.DROPS, "continue_split", "action_switches")
-_SNAPSHOT = re.compile(r"^(?P<name>.+)\.trial(?P<trials>\d+)\.ckpt$")
+SNAPSHOT_FILE = re.compile(r"^(?P<name>.+)\.trial(?P<trials>\d+)\.ckpt$")
 
 
 def snapshot_files(folder: Path, name: str | None = None) -> tuple[str, list[tuple[int, Path]]]:
@@ -54,7 +54,7 @@ def snapshot_files(folder: Path, name: str | None = None) -> tuple[str, list[tup
         raise ValueError(f"snapshots folder {folder} does not exist")
     found: dict[str, list[tuple[int, Path]]] = {}
     for p in folder.iterdir():
-        m = _SNAPSHOT.match(p.name)
+        m = SNAPSHOT_FILE.match(p.name)
         if m:
             found.setdefault(m["name"], []).append((int(m["trials"]), p))
     if not found:

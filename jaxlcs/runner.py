@@ -331,7 +331,10 @@ def _build_play(k: xcsf.Kernels, record, max_steps: int):
 
 
 #: Config fields `Run.load` may change on a saved run (they leave every state array's shape).
-REPLAY_FIELDS = ("tcs_membranes", "tcs_reselection", "timeout")
+# Config fields `Run.load` may change: none changes the state's shapes. The first three replay a
+# trained population under an ablation; theta_ga (inf: no GA), phi and mu_max also branch a run
+# from a snapshot under an intervention (`experiments.branch`).
+REPLAY_FIELDS = ("tcs_membranes", "tcs_reselection", "timeout", "theta_ga", "phi", "mu_max")
 
 
 def _check_replay_env(saved: str, env_name: str, params) -> None:

@@ -64,6 +64,12 @@ def _release_compiled_programs():
     gc.collect()
 
 
+def _module_own(baseid: str, module: str) -> bool:
+    """A fixture defined in the module itself or in a conftest of its folder below tests/ (not
+    this conftest's, which every module has)."""
+    return baseid == module or (baseid not in ("", "tests") and module.startswith(baseid + "/"))
+
+
 def pytest_collection_modifyitems(config, items):
     """Keep the tests that share a module-scoped fixture of their own module on one worker.
 
@@ -72,11 +78,12 @@ def pytest_collection_modifyitems(config, items):
     (about 30 s) or the three of `test_merge.py` ran once per worker. With `--dist loadgroup`
     (pyproject's addopts; without `-n` it does nothing) an `xdist_group` mark named after the
     module sends all its tests to one worker, so the fixture is set up once; every other test is
-    distributed as before. The conftest's own autouse fixture is not one of the module's.
+    distributed as before. A module-scoped fixture of a folder's conftest (tests/experiments/)
+    counts as the module's; this conftest's own autouse fixture does not.
     """
     for item in items:
         module = item.nodeid.split("::")[0]
         info = getattr(item, "_fixtureinfo", None)
         defs = [] if info is None else [d for ds in info.name2fixturedefs.values() for d in ds]
-        if any(d.scope == "module" and d.baseid == module for d in defs):
+        if any(d.scope == "module" and _module_own(d.baseid, module) for d in defs):
             item.add_marker(pytest.mark.xdist_group(module))

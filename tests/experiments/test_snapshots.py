@@ -7,27 +7,18 @@ import shutil
 import numpy as np
 import pytest
 
-from experiments import blocks, grid_tcs, snapshots
+from experiments import blocks, snapshots
 from jaxlcs import tcs
 
-ONE = ["--trials", "12", "--N", "60", "--seeds", "1", "--max-hidden", "4", "--no-progress"]
 
-
-@pytest.fixture(scope="module")
-def run_folder(tmp_path_factory):
-    out = tmp_path_factory.mktemp("snap") / "tcs"
-    grid_tcs.main([*ONE, "--net", "mlp", "--out", str(out), "--snapshot-every", "4"])
-    return out
-
-
-def test_windows_decompose_the_formations_of_each_exploit_trial(run_folder):
-    got = snapshots.main([str(run_folder)])
+def test_windows_decompose_the_formations_of_each_exploit_trial(tcs_snapshot_run):
+    got = snapshots.main([str(tcs_snapshot_run)])
     assert got["name"] == "mlp"
     assert [p.rsplit("/", 1)[1] for p in got["snapshots"]] == [
         f"mlp.trial{n}.ckpt" for n in (4, 8, 12)
     ]
     rows = got["seeds"]["0"]
-    with np.load(run_folder / "mlp_curves.npz") as f:
+    with np.load(tcs_snapshot_run / "mlp_curves.npz") as f:
         forms, steps = f["exploit_formations"][0], f["exploit_steps"][0]
     # Explore and exploit alternate: 2 exploit trials per window of 4 trials, covering the run.
     assert [r["trials"] for r in rows] == [[0, 4], [4, 8], [8, 12]]
@@ -42,22 +33,22 @@ def test_windows_decompose_the_formations_of_each_exploit_trial(run_folder):
         assert r["drop_forced"] == 0  # nothing forces a drop on the grid
     assert sum(r["drop_timeout"] + r["drop_none_match"] + r["drop_roulette"] for r in rows) > 0
     # The windows' counts add up to the final checkpoint's exploit counters.
-    with open(run_folder / "mlp.final.ckpt", "rb") as f:
+    with open(tcs_snapshot_run / "mlp.final.ckpt", "rb") as f:
         final = pickle.load(f)["counters"]
     for k in snapshots.COUNTED:
         assert sum(2 * r[k] for r in rows) == pytest.approx(final[f"exploit_{k}"][0])
-    with np.load(run_folder / "mlp_curves.npz") as f:
+    with np.load(tcs_snapshot_run / "mlp_curves.npz") as f:
         final_stats = {k: f[k][0][-1] for k in blocks.STATE_COLUMNS}
     assert {k: rows[-1][k] for k in blocks.STATE_COLUMNS} == pytest.approx(final_stats)
 
 
-def test_refusals(run_folder, tmp_path):
+def test_refusals(tcs_snapshot_run, tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         snapshots.main([str(tmp_path / "none")])
     with pytest.raises(ValueError, match="holds no snapshots"):
         snapshots.main([str(tmp_path)])
     two = tmp_path / "two"
-    shutil.copytree(run_folder / "snapshots", two)
+    shutil.copytree(tcs_snapshot_run / "snapshots", two)
     shutil.copy(two / "mlp.trial4.ckpt", two / "other.trial4.ckpt")
     with pytest.raises(ValueError, match=r"snapshots of \['mlp', 'other'\]; pick one with --name"):
         snapshots.main([str(two)])
