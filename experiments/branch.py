@@ -16,7 +16,8 @@ It writes `<out>/<name>.ckpt` (checkpointed every five minutes; the same command
 `<out>/<name>_curves.npz` when done (the drivers' format, so `experiments.blocks`,
 `experiments.compare_trials` and `experiments.snapshots` read the folder as any run's), and
 `<out>/branch.json`: the source, the trial it branched at, the changes and the wall time. The
-curves hold the whole run, the source's trials before the branch included.
+curves hold the whole run, the source's trials before the branch included. `--snapshot-every K`
+keeps snapshots as the experiments' flag does, from the first multiple of K past the branch.
 """
 
 from __future__ import annotations
@@ -82,6 +83,7 @@ def branch(
     out: Path,
     progress: bool = True,
     checkpoint_every: float = CHECKPOINT_EVERY,
+    snapshot_every: int | None = None,
 ) -> dict:
     """Run `source`'s remaining trials under `changes` into `out` (resuming `out`'s checkpoint
     when it holds this branch); returns branch.json's record."""
@@ -111,6 +113,9 @@ def branch(
         checkpoint=ckpt,
         checkpoint_every=checkpoint_every,
         desc=f"{name} branch",
+        snapshot_every=snapshot_every,
+        snapshot_dir=None if snapshot_every is None else out / "snapshots",
+        snapshot_name=name,
     )
     save_curves(out / f"{name}_curves.npz", results)
     record["wall_time"] = run.wall_time
@@ -133,10 +138,25 @@ def main(argv: list[str] | None = None) -> dict:
         help=f"a changed setting, one of {', '.join(REPLAY_FIELDS)} (repeatable)",
     )
     ap.add_argument("--out", type=Path, required=True, help="the branch's results folder")
+    ap.add_argument(
+        "--snapshot-every",
+        type=int,
+        metavar="K",
+        help="also keep the branch's checkpoint at every K explore + exploit trials, in "
+        "<out>/snapshots/<name>.trial<N>.ckpt (for experiments.snapshots)",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    if args.snapshot_every is not None and args.snapshot_every < 1:
+        raise ValueError(f"--snapshot-every must be >= 1 (trials), got {args.snapshot_every}")
     changes = dict(parse_change(c) for c in args.changes)
-    record = branch(args.source, changes, args.out, progress=not args.no_progress)
+    record = branch(
+        args.source,
+        changes,
+        args.out,
+        progress=not args.no_progress,
+        snapshot_every=args.snapshot_every,
+    )
     print(
         f"branch of {record['source']} at trial {record['branched_at_trial']} with "
         f"{record['changes']}: {record['wall_time']:.0f} s; {args.out}"

@@ -40,7 +40,12 @@ def test_a_branch_without_a_real_change_is_the_run_and_resumes(tcs_snapshot_run,
 def test_no_ga_from_the_branch_point_keeps_the_networks(tcs_snapshot_run, tmp_path):
     snap = tcs_snapshot_run / "snapshots" / "mlp.trial4.ckpt"
     out = tmp_path / "noga"
-    branch.main([str(snap), "--set", "theta_ga=inf", "--out", str(out), "--no-progress"])
+    argv = ["--set", "theta_ga=inf", "--out", str(out), "--no-progress", "--snapshot-every", "4"]
+    branch.main([str(snap), *argv])
+    assert sorted(p.name for p in (out / "snapshots").iterdir()) == [
+        "mlp.trial12.ckpt",
+        "mlp.trial8.ckpt",
+    ]
     at, noga = Run.load(snap), Run.load(out / "mlp.ckpt")
     uninterrupted = Run.load(tcs_snapshot_run / "mlp.final.ckpt")
     assert noga.config.theta_ga == float("inf") and noga.ee_done[0] == 12
@@ -74,6 +79,8 @@ def test_out_of_range_values_and_missing_sources_are_refused(tcs_snapshot_run, t
         branch.main([str(snap), "--set", "phi=-1", "--out", str(tmp_path / "a")])
     with pytest.raises(ValueError, match="does not exist"):
         branch.main([str(tmp_path / "none.ckpt"), "--set", "phi=0", "--out", str(tmp_path)])
+    with pytest.raises(ValueError, match="--snapshot-every must be >= 1"):
+        branch.main([str(snap), "--set", "phi=0", "--out", str(tmp_path), "--snapshot-every", "0"])
     with pytest.raises(ValueError, match="at least one --set"):
         branch.main([str(snap), "--out", str(tmp_path / "b")])
     assert branch.config_name(snap) == "mlp"
