@@ -29,7 +29,7 @@ import math
 import sys
 from pathlib import Path
 
-from experiments.common import write_json
+from experiments.common import require_at_least, write_json
 from experiments.driver import save_curves
 from experiments.snapshots import SNAPSHOT_FILE
 from jaxlcs.config import XCSFConfig
@@ -147,8 +147,8 @@ def main(argv: list[str] | None = None) -> dict:
     )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
-    if args.snapshot_every is not None and args.snapshot_every < 1:
-        raise ValueError(f"--snapshot-every must be >= 1 (trials), got {args.snapshot_every}")
+    if args.snapshot_every is not None:
+        require_at_least("--snapshot-every", args.snapshot_every, 1)
     changes = dict(parse_change(c) for c in args.changes)
     record = branch(
         args.source,
