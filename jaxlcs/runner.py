@@ -330,10 +330,9 @@ def _build_play(k: xcsf.Kernels, record, max_steps: int):
     return jax.jit(play)
 
 
-#: Config fields `Run.load` may change on a saved run (they leave every state array's shape).
-# Config fields `Run.load` may change: none changes the state's shapes. The first three replay a
-# trained population under an ablation; theta_ga (inf: no GA), phi and mu_max also branch a run
-# from a snapshot under an intervention (`experiments.branch`).
+#: Config fields `Run.load` may change on a saved run (they leave every state array's shape):
+#: the first three replay a trained population under an ablation; theta_ga (inf: no GA), phi and
+#: mu_max also branch a run from a snapshot under an intervention (`experiments.branch`).
 REPLAY_FIELDS = ("tcs_membranes", "tcs_reselection", "timeout", "theta_ga", "phi", "mu_max")
 
 
