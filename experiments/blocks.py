@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.common import (
+    checkpoint_name,
     config_name,
     format_table,
     read_checkpoint,
@@ -62,7 +63,7 @@ def _checkpoint(path: Path) -> tuple[list[dict], list[int], int | None]:
 
 def _names(folder: Path) -> list[str]:
     names = {p.name.removesuffix("_curves.npz") for p in folder.glob("*_curves.npz")}
-    names |= {p.name.removesuffix(".ckpt").removesuffix(".final") for p in folder.glob("*.ckpt")}
+    names |= {checkpoint_name(p) for p in folder.glob("*.ckpt")}
     return sorted(names)
 
 
@@ -71,7 +72,7 @@ def load(arg: str) -> dict:
     "timeout": the TCS timeout or None} for one argument; a `ValueError` says what is missing."""
     if arg.endswith(".ckpt"):
         path = Path(arg)
-        name = path.name.removesuffix(".ckpt").removesuffix(".final")
+        name = checkpoint_name(path)
     else:
         folder, _, name = arg.partition(":")
         name, path = _folder_source(Path(folder), name)

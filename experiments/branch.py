@@ -29,7 +29,7 @@ import math
 import sys
 from pathlib import Path
 
-from experiments.common import require_at_least, write_json
+from experiments.common import checkpoint_name, require_at_least, write_json
 from experiments.driver import save_curves
 from experiments.snapshots import SNAPSHOT_FILE
 from jaxlcs.config import XCSFConfig
@@ -50,10 +50,6 @@ def parse_change(text: str) -> tuple[str, object]:
     default = {f.name: f.default for f in dataclasses.fields(XCSFConfig)}[field]
     raw = raw.strip()
     try:
-        if isinstance(default, bool):
-            if raw not in ("true", "false"):
-                raise ValueError
-            return field, raw == "true"
         if isinstance(default, int):
             return field, int(raw)
         if isinstance(default, float):
@@ -62,7 +58,7 @@ def parse_change(text: str) -> tuple[str, object]:
                 raise ValueError
             return field, value
     except ValueError:
-        kind = {bool: "true or false", int: "an integer", float: "a number"}[type(default)]
+        kind = {int: "an integer", float: "a number"}[type(default)]
         raise ValueError(f"--set {field}: {raw!r} is not {kind}") from None
     return field, raw
 
@@ -73,8 +69,7 @@ def config_name(source: Path) -> str:
     m = SNAPSHOT_FILE.match(source.name)
     if m:
         return m["name"]
-    name = source.name.removesuffix(".ckpt")
-    return name.removesuffix(".final")
+    return checkpoint_name(source)
 
 
 def branch(

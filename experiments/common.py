@@ -70,6 +70,12 @@ def to_jsonable(obj):
     return obj
 
 
+def checkpoint_name(path: str | os.PathLike) -> str:
+    """The configuration a driver's checkpoint file names: `<name>.ckpt` (a running
+    configuration) or `<name>.final.ckpt` (a finished one) -> `<name>`."""
+    return Path(path).name.removesuffix(".ckpt").removesuffix(".final")
+
+
 def write_json(path: str | os.PathLike, data) -> None:
     """Write JSON atomically (a killed run never leaves a half-written summary)."""
     path = Path(path)

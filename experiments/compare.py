@@ -36,6 +36,7 @@ import numpy as np
 
 from experiments import driver
 from experiments.common import (
+    checkpoint_name,
     config_name,
     format_table,
     mean_std_text,
@@ -121,7 +122,7 @@ def load(arg: str) -> dict:
     if arg.endswith(".ckpt"):
         path = Path(arg)
         entry, columns = checkpoint_entry(path)
-        name = path.name.removesuffix(".ckpt").removesuffix(".final")
+        name = checkpoint_name(path)
         return {"label": arg, "folder": str(path.parent), "name": name, "entry": entry,
                 "columns": columns}  # fmt: skip
     folder, _, name = arg.partition(":")

@@ -232,17 +232,14 @@ def plot_drops(curves: dict, window: int = 25, title: str | None = None) -> Figu
             f"plot_drops needs the TCS curves {missing} (runs since the per-trial drops were "
             "recorded; `experiments.snapshots` splits older runs that kept snapshots)"
         )
-    window = int(window)
-    if window < 1:
-        raise ValueError(f"window must be >= 1 (exploit trials), got {window}")
 
-    def sums(key: str) -> np.ndarray:  # [blocks]: per block, summed over its trials, seed mean
+    def means(key: str) -> np.ndarray:  # [blocks]: a curve's block means, averaged over seeds
         y = np.atleast_2d(np.asarray(curves[key], float))
-        return np.nanmean(block_mean(y, window), axis=0)
+        return np.nanmean(block_mean(y, window), axis=0)  # block_mean refuses a window < 1
 
     forms = np.atleast_2d(curves["exploit_formations"])
     x = exploit_trials(forms.shape[-1], window)
-    drops = [sums(k) for k in names]
+    drops = [means(k) for k in names]
     labels = [DROP_LABELS.get(r, r) for r in tcs.DROPS]
     fig = Figure(figsize=(11, 4), layout="constrained")
     left, right = fig.subplots(1, 2)
@@ -250,11 +247,11 @@ def plot_drops(curves: dict, window: int = 25, title: str | None = None) -> Figu
     left.stackplot(
         x, np.ones_like(x), *drops, labels=["the start's [M]", *labels], colors=colors, alpha=0.8
     )
-    left.plot(x, sums("exploit_formations"), "k-", lw=1.5, label="[M] formations (recorded)")
+    left.plot(x, means("exploit_formations"), "k-", lw=1.5, label="[M] formations (recorded)")
     left.set_xlabel("trials")
     left.set_ylabel("per exploit trial")
     left.legend(fontsize="small")
-    steps = sums("exploit_steps")
+    steps = means("exploit_steps")
     with np.errstate(invalid="ignore", divide="ignore"):
         for d, label, color in zip(drops, labels, colors[1:], strict=True):
             right.plot(x, 1000 * d / steps, label=label, color=color)
