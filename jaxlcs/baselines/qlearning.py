@@ -7,14 +7,24 @@ Q starts at 0 and gamma is 0.99 [P].
 Trials follow the LCS's alternation (SPEC 1.1, 6.2): explore, exploit, probe, explore, exploit,
 probe, ... where
 
-- explore trials act by the explore policy (epsilon-greedy by default) and learn;
-- exploit trials act greedily and learn too, the analogue of SPEC 1.18 (exploit trials update
-  parameters, only the GA is skipped); `exploit_learns=False` gives the other reading;
+- explore trials act by the explore policy (uniformly random actions by default) and learn;
+- exploit trials act greedily and, by default, do not learn; `exploit_learns=True` gives the
+  analogue of SPEC 1.18 (exploit trials update parameters, only the GA is skipped);
 - probe trials start from `env.reset_probe` (0.25, 0.25 jittered), act greedily, and never learn.
 
-Greedy choices break ties uniformly at random, so an unvisited cell (all Q = 0) is a random step.
-Update: Q(s,a) += alpha (r + gamma max_a' Q(s',a') - Q(s,a)), with no bootstrap when the step
-reached the goal (SPEC 6.2). A trial cut at the cap is not a terminal state, so it bootstraps.
+Greedy choices break ties to the first maximal action (N, E, S, W order) by default, or uniformly
+at random (`ties="random"`). Update: Q(s,a) += alpha (r + gamma max_a' Q(s',a') - Q(s,a)), with no
+bootstrap when the step reached the goal (SPEC 6.2). A trial cut at the cap is not a terminal
+state, so it bootstraps.
+
+The defaults are the reading under which the paper's time to stability, 82.6 trials on the 0.05
+grid, is reproduced (docs/readings.md): uniform random exploration, alpha = 0.1, first-action
+ties, exploit trials that do not learn, a probe optimal when it reaches the goal within n* of the
+unjittered probe start (`optimal="unjittered"`), and trials long enough never to be cut (the
+experiment passes a grid with a 100000-move cap). Explore and exploit trials end at the env's cap
+(`GridParams.max_steps`); probes end at `probe_max_steps` (None: the same cap). A greedy probe can
+loop forever, so it needs a cap; any cap >= n* leaves which probes are optimal unchanged, since an
+optimal probe takes at most n* moves.
 
 Device side: `make_chunk` gives one jitted function that runs a block of trial pairs for S seeds:
 pairs and the three trials of a pair in `lax.scan`, moves (one seed's move, vmapped over seeds) in
@@ -37,37 +47,61 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from envs.gridworld import optimal_steps
+from envs.gridworld import PROBE_START, optimal_steps
 from jaxlcs.metrics import STABILITY_WINDOW, time_to_stability
 
 N_ACTIONS = 4  # N, E, S, W (SPEC 2.6)
-POLICIES = ("epsilon-greedy", "roulette")
+POLICIES = ("uniform", "epsilon-greedy", "roulette")
+TIES = ("first", "random")
+OPTIMAL_RULES = ("unjittered", "exact")
 EXPLORE, EXPLOIT, PROBE = TRIAL_KINDS = (0, 1, 2)  # the trials of one pair, in order
 
 
 @dataclass(frozen=True)
 class QLearningConfig:
-    """Q-learner settings. gamma is the paper's (SPEC 0); the rest are [A] choices (SPEC 6.2).
+    """Q-learner settings. gamma is the paper's (SPEC 0); the rest are [A] choices (SPEC 6.2),
+    defaulting to the reading that reproduces [P]'s 82.6 trials (module docstring).
 
-    policy: explore-trial action choice. "epsilon-greedy" takes a uniform random action with
-    probability `epsilon`, else greedy; "roulette" picks with probability proportional to
-    max(Q, 0), uniformly when all are 0, as the LCS's explore roulette does (SPEC 1.6).
+    policy: explore-trial action choice. "uniform" takes a uniformly random action; "epsilon-greedy"
+    takes a uniform random action with probability `epsilon` (used by no other policy), else
+    greedy; "roulette" picks with probability proportional to max(Q, 0), uniformly when all are 0,
+    as the LCS's explore roulette does (SPEC 1.6).
+    ties: how greedy choices break ties, "first" (the first maximal action in N, E, S, W order) or
+    "random" (uniformly among the maximal actions).
+    exploit_learns: whether exploit trials update Q (probes never do).
+    optimal: when a probe counts as optimal, "unjittered" (it reaches the goal in at most n* moves
+    of the unjittered probe start, `envs.gridworld.PROBE_START`: 29 at step 0.05) or "exact" (it
+    reaches the goal in exactly n* moves of its jittered start, SPEC 5.2).
+    probe_max_steps: the probes' move cap, an int >= 1; None: the env's `max_steps`.
     """
 
-    alpha: float = 0.2
+    alpha: float = 0.1
     gamma: float = 0.99
     epsilon: float = 0.1
-    policy: str = "epsilon-greedy"
-    exploit_learns: bool = True
+    policy: str = "uniform"
+    ties: str = "first"
+    exploit_learns: bool = False
+    optimal: str = "unjittered"
+    probe_max_steps: int | None = None
 
     def __post_init__(self) -> None:
         _check_unit("alpha", self.alpha, lo_open=True)
         _check_unit("gamma", self.gamma, lo_open=True)
         _check_unit("epsilon", self.epsilon)
-        if self.policy not in POLICIES:
-            raise ValueError(f"policy must be one of {POLICIES}, got {self.policy!r}")
+        _check_choice("policy", self.policy, POLICIES)
+        _check_choice("ties", self.ties, TIES)
+        _check_choice("optimal", self.optimal, OPTIMAL_RULES)
         if not isinstance(self.exploit_learns, bool):
             raise ValueError(f"exploit_learns must be a bool, got {self.exploit_learns!r}")
+        cap = self.probe_max_steps
+        if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
+            raise ValueError(f"probe_max_steps must be None or an int >= 1, got {cap!r}")
+
+
+def _check_choice(name: str, value, allowed: tuple[str, ...]) -> None:
+    """Raise ValueError naming `name` and the allowed values unless value is one of them."""
+    if not isinstance(value, str) or value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
 
 
 def _check_unit(name: str, value, lo_open: bool = False) -> None:
@@ -91,7 +125,10 @@ class PairRecord:
 
     explore_steps, exploit_steps, probe_steps: moves taken (the cap if it was hit).
     exploit_optimal_steps, probe_optimal_steps: n* from the trial's true start (SPEC 5.1).
-    probe_optimal: the probe reached the goal in exactly n* moves (SPEC 5.2).
+    probe_unjittered_steps: n* from the unjittered probe start (the same in every pair).
+    probe_goal: the probe reached the goal (was not cut at its cap).
+    probe_optimal: the probe counts as optimal under the config's `optimal` rule
+    (`optimal_probes` gives either rule from the other fields).
     """
 
     explore_steps: jax.Array
@@ -99,7 +136,30 @@ class PairRecord:
     exploit_optimal_steps: jax.Array
     probe_steps: jax.Array
     probe_optimal_steps: jax.Array
+    probe_unjittered_steps: jax.Array
+    probe_goal: jax.Array
     probe_optimal: jax.Array
+
+
+def probe_is_optimal(steps, goal, n_star, n_unjittered, rule: str):
+    """Elementwise (numpy or jax): whether probes count as optimal under `rule` (OPTIMAL_RULES).
+
+    "exact": goal & steps == n_star (n* of the jittered start, SPEC 5.2); "unjittered": goal &
+    steps <= n_unjittered (n* of the unjittered probe start).
+    """
+    _check_choice("rule", rule, OPTIMAL_RULES)
+    return goal & (steps == n_star if rule == "exact" else steps <= n_unjittered)
+
+
+def optimal_probes(record: PairRecord, rule: str):
+    """`probe_is_optimal` on a PairRecord's probe fields."""
+    return probe_is_optimal(
+        record.probe_steps,
+        record.probe_goal,
+        record.probe_optimal_steps,
+        record.probe_unjittered_steps,
+        rule,
+    )
 
 
 @dataclass(frozen=True)
@@ -108,7 +168,8 @@ class QLearningResult:
 
     seeds: [S] int; curves: PairRecord of numpy [S, P]; q: [S, cells*cells, 4] final tables;
     stability: [S] int32 trial index (explore + exploit, 0-based) opening the first streak of
-    `STABILITY_WINDOW` optimal probes, -1 if none; stabilised: [S] bool.
+    `STABILITY_WINDOW` optimal probes (the config's `optimal` rule), -1 if none; stabilised: [S]
+    bool. `stability_under(rule)` scores the same curves under either rule.
     """
 
     seeds: np.ndarray
@@ -116,6 +177,10 @@ class QLearningResult:
     q: np.ndarray
     stability: np.ndarray
     stabilised: np.ndarray
+
+    def stability_under(self, rule: str) -> tuple[np.ndarray, np.ndarray]:
+        """(stability [S], stabilised [S]) with probes scored by `rule` (OPTIMAL_RULES)."""
+        return time_to_stability(np.asarray(optimal_probes(self.curves, rule)), STABILITY_WINDOW)
 
 
 def grid_cells(step: float) -> int:
@@ -132,22 +197,30 @@ def cell_index(obs: jax.Array, step: float | jax.Array, cells: int) -> jax.Array
     return ij[0] * cells + ij[1]
 
 
-def _choose(key: jax.Array, q_row: jax.Array, explore, policy: str, epsilon) -> jax.Array:
+def _choose(
+    key: jax.Array, q_row: jax.Array, explore, policy: str, ties: str, epsilon
+) -> jax.Array:
     """One seed's action from q_row [4]: the explore policy if `explore` (bool []), else greedy.
 
-    Greedy takes the argmax with ties broken uniformly at random (a uniform score per tied
-    action). One uniform draw serves every choice, which keeps the compiled step small.
+    Greedy takes the argmax, ties broken to the first maximal action (ties="first") or uniformly
+    at random (a uniform score per tied action). One uniform draw serves every choice, which keeps
+    the compiled step small.
     """
     u = jax.random.uniform(key, (2 + N_ACTIONS,))
-    greedy = jnp.argmax(jnp.where(q_row == q_row.max(), u[2:], -1.0))
-    if policy == "roulette":
+    if ties == "first":
+        greedy = jnp.argmax(q_row)  # jnp.argmax returns the first maximal index
+    else:
+        greedy = jnp.argmax(jnp.where(q_row == q_row.max(), u[2:], -1.0))
+    random_action = jnp.minimum((u[1] * N_ACTIONS).astype(jnp.int32), N_ACTIONS - 1)
+    if policy == "uniform":
+        other = random_action
+    elif policy == "roulette":
         # SPEC 1.6: probability proportional to max(Q, 0), uniform when all are 0.
         w = jnp.maximum(q_row, 0.0)
         w = jnp.where(w.sum() > 0, w, 1.0)
         cdf = jnp.cumsum(w) / w.sum()
         other = jnp.minimum(jnp.sum(cdf <= u[1]), N_ACTIONS - 1)
     else:
-        random_action = jnp.minimum((u[1] * N_ACTIONS).astype(jnp.int32), N_ACTIONS - 1)
         other = jnp.where(u[0] < epsilon, random_action, greedy)
     return jnp.where(explore, other, greedy)
 
@@ -160,21 +233,32 @@ def make_chunk(
     env, params: an `envs.make("gridworld...")` pair (reset, reset_probe, step; n* from
     `envs.gridworld.optimal_steps`).
     The returned function maps QState with leaves [S, ...] to (QState [S, ...], PairRecord [S, P]).
-    Configurations that differ only in params, alpha, gamma or epsilon share one compiled kernel.
+    Configurations that differ only in params, alpha, gamma, epsilon or probe_max_steps share one
+    compiled kernel.
     """
-    kernel = _kernel(env, grid_cells(float(params.step)), n_pairs, cfg.policy, cfg.exploit_learns)
+    cells = grid_cells(float(params.step))
+    kernel = _kernel(env, cells, n_pairs, cfg.policy, cfg.ties, cfg.exploit_learns, cfg.optimal)
+    probe_params = params.replace(
+        max_steps=params.max_steps if cfg.probe_max_steps is None else cfg.probe_max_steps
+    )
     # alpha and gamma enter as divisions by their reciprocals, given per seed as data. XLA's CPU
     # backend contracts a*b + c into one FMA wherever it fuses the two, and what it fuses depends
     # on the batch shape, so plain products would move a seed's Q values by an ulp with its batch.
     # A division is never contracted, and a divisor that is per-seed data (not a constant or a
     # broadcast) is not rewritten into a product with its reciprocal.
     coef = np.array([1.0 / cfg.alpha, 1.0 / cfg.gamma, cfg.epsilon], np.float32)
-    return lambda states: kernel(states, np.tile(coef, (states.q.shape[0], 1)), params)
+    return lambda states: kernel(
+        states, np.tile(coef, (states.q.shape[0], 1)), params, probe_params
+    )
 
 
 @cache
-def _kernel(env, cells: int, n_pairs: int, policy: str, exploit_learns: bool) -> Callable:
-    """The jitted chunk `(QState [S], coef [S, 3], params) -> (QState, PairRecord [S, P])`.
+def _kernel(
+    env, cells: int, n_pairs: int, policy: str, ties: str, exploit_learns: bool, optimal: str
+) -> Callable:
+    """The jitted chunk `(QState [S], coef [S, 3], params, probe_params) -> (QState, PairRecord)`.
+
+    probe_params: `params` with the probes' cap as max_steps.
 
     One move is written for one seed and vmapped; the step loop runs over the whole batch until
     every seed's trial is done, and a finished seed's moves change nothing. (A while loop inside
@@ -186,7 +270,7 @@ def _kernel(env, cells: int, n_pairs: int, policy: str, exploit_learns: bool) ->
         """One seed's move: coef [3] = (1/alpha, 1/gamma, epsilon), q [cells*cells, 4], obs [2]."""
         key, k_act, k_env = jax.random.split(key, 3)
         s = cell_index(obs, params.step, cells)
-        action = _choose(k_act, q[s], explore, policy, coef[2]).astype(jnp.int32)
+        action = _choose(k_act, q[s], explore, policy, ties, coef[2]).astype(jnp.int32)
         obs2, state2, reward, done, info = env.step(k_env, state, action, params)
         # SPEC 6.2: no bootstrap at the goal; a cut at the trial cap bootstraps as usual.
         goal = done & ~info["truncated"]
@@ -210,8 +294,9 @@ def _kernel(env, cells: int, n_pairs: int, policy: str, exploit_learns: bool) ->
 
     batched_move = jax.vmap(move, in_axes=(0, None) + (0,) * 7 + (None, None))
 
-    def trial(coef, params, q, keys, kind):
+    def trial(coef, params, probe_params, q, keys, kind):
         """One trial of `kind` for every seed: coef [S, 3], q [S, cells*cells, 4], keys [S]."""
+        params = jax.tree.map(lambda p, b: jnp.where(kind == PROBE, b, p), params, probe_params)
         k_reset, k_loop = jnp.moveaxis(jax.vmap(jax.random.split)(keys), 1, 0)
         obs, state = jax.lax.cond(
             kind == PROBE,
@@ -236,27 +321,37 @@ def _kernel(env, cells: int, n_pairs: int, policy: str, exploit_learns: bool) ->
         q, _, _, _, _, steps, truncated = jax.lax.while_loop(
             lambda c: c[4].any(), lambda c: batched_move(coef, params, *c, explore, learn), carry
         )
-        return q, (steps, n_star, ~truncated & (steps == n_star))
+        return q, (steps, n_star, ~truncated)
 
-    def pair(coef, params, qs: QState) -> tuple[QState, PairRecord]:
+    def pair(coef, params, probe_params, qs: QState) -> tuple[QState, PairRecord]:
         keys = jax.vmap(partial(jax.random.split, num=1 + len(TRIAL_KINDS)))(qs.key)
         key, trial_keys = keys[:, 0], jnp.moveaxis(keys[:, 1:], 1, 0)
-        q, (steps, n_star, optimal) = jax.lax.scan(
-            lambda q, x: trial(coef, params, q, *x), qs.q, (trial_keys, jnp.array(TRIAL_KINDS))
+        q, (steps, n_star, goal) = jax.lax.scan(
+            lambda q, x: trial(coef, params, probe_params, q, *x),
+            qs.q,
+            (trial_keys, jnp.array(TRIAL_KINDS)),
         )
+        unjittered = optimal_steps(jnp.array(PROBE_START, jnp.float32), probe_params)
+        unjittered = jnp.broadcast_to(unjittered, steps[PROBE].shape)
         record = PairRecord(
             explore_steps=steps[EXPLORE],
             exploit_steps=steps[EXPLOIT],
             exploit_optimal_steps=n_star[EXPLOIT],
             probe_steps=steps[PROBE],
             probe_optimal_steps=n_star[PROBE],
-            probe_optimal=optimal[PROBE],
+            probe_unjittered_steps=unjittered,
+            probe_goal=goal[PROBE],
+            probe_optimal=probe_is_optimal(
+                steps[PROBE], goal[PROBE], n_star[PROBE], unjittered, optimal
+            ),
         )
         return QState(q, key), record
 
     @jax.jit
-    def chunk(qs: QState, coef: jax.Array, params) -> tuple[QState, PairRecord]:
-        qs, records = jax.lax.scan(lambda c, _: pair(coef, params, c), qs, None, length=n_pairs)
+    def chunk(qs: QState, coef: jax.Array, params, probe_params) -> tuple[QState, PairRecord]:
+        qs, records = jax.lax.scan(
+            lambda c, _: pair(coef, params, probe_params, c), qs, None, length=n_pairs
+        )
         return qs, jax.tree.map(lambda x: jnp.moveaxis(x, 0, 1), records)  # [P, S] -> [S, P]
 
     return chunk
@@ -287,6 +382,8 @@ def run(
         if isinstance(value, bool) or not isinstance(value, int) or value < 2 or value % 2:
             raise ValueError(f"{name} must be an even integer >= 2, got {value!r}")
     env.validate_params(params)  # on the host: inside the kernel params are traced
+    if cfg.probe_max_steps is not None:
+        env.validate_params(params.replace(max_steps=cfg.probe_max_steps))
     n_pairs, chunk_pairs = n_trials // 2, chunk_trials // 2
     states = init_states(seeds, grid_cells(float(params.step)))
     records = []
