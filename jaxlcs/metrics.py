@@ -10,7 +10,18 @@ so probe k (0-based) follows exploit trial ``2k + 1`` (`probe_trial_index`). The
 is the trial index that opens the first run of `window` consecutive optimal probes, i.e. the exploit
 trial whose probe starts the streak. SPEC 5.2 ties this down: counting over explore + exploit trials
 (the MLP's 11453.5 exceeds the 10,000 exploit trials) and timing the streak's start, not its end
-(Q-learning's 82.6 is below the 100 trials that a 50-probe streak spans).
+(Q-learning's 82.6 is below the 100 trials that a 50-probe streak spans). `count="explore"` counts
+explore trials only instead: probe k follows explore trial ``k`` (0-based), so the index is ``k``,
+(t - 1) / 2 of the default's t. It is the Q-learner's other reading (docs/readings.md): under its
+default reading only explore trials learn.
+
+Which probes are optimal (`probe_is_optimal`, SPEC 5.2), two rules (`PROBE_RULES`):
+
+- "unjittered" (the default, `DEFAULT_PROBE_RULE`): the probe reached the goal in at most n* moves
+  of the unjittered probe start (29 at step 0.05, `envs.gridworld.optimal_steps(PROBE_START, ..)`),
+  the reading that gives the Q-learner's 82.6 (SPEC 5.2 revised, docs/readings.md);
+- "exact": it reached the goal in exactly n* = `opt` moves of its own jittered start. This is the
+  rule of the runner's recorded `probe_optimal` curve (`runner.probe_optimal`).
 
 `time_to_stability` runs on numpy arrays (host) and on jax arrays (device, jit/vmap-safe); the
 summary and t-test helpers are host side and turn unstabilised seeds into explicit counts.
@@ -31,12 +42,25 @@ from jaxlcs import tcs
 STABILITY_WINDOW = 50  # consecutive optimal probes that make a run stable (SPEC 5.2)
 
 
-def probe_trial_index(k):
-    """Trial index (explore + exploit, 0-based) of the exploit trial that probe `k` follows.
+STABILITY_COUNTS = ("all", "explore")  # trials a time to stability counts (module docstring)
+PROBE_RULES = ("unjittered", "exact")  # when a probe's moves are optimal (module docstring)
+DEFAULT_PROBE_RULE = "unjittered"
 
-    Works elementwise on ints, numpy and jax arrays: ``2k + 1`` (module docstring).
+
+def _check_choice(name: str, value, allowed: tuple[str, ...]) -> None:
+    """Raise ValueError naming `name` and the allowed values unless value is one of them."""
+    if not isinstance(value, str) or value not in allowed:
+        raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+
+
+def probe_trial_index(k, count: str = "all"):
+    """Trial index (0-based) of the trial that probe `k` follows, counted as `count` says.
+
+    Works elementwise on ints, numpy and jax arrays: ``2k + 1`` over explore + exploit trials
+    (count="all"), ``k`` over explore trials only (count="explore"; module docstring).
     """
-    return 2 * k + 1
+    _check_choice("count", count, STABILITY_COUNTS)
+    return 2 * k + 1 if count == "all" else k
 
 
 def first_streak(optimal, window: int = STABILITY_WINDOW):
@@ -62,16 +86,18 @@ def first_streak(optimal, window: int = STABILITY_WINDOW):
     return start, found
 
 
-def time_to_stability(optimal, window: int = STABILITY_WINDOW):
-    """Time to stability per SPEC 5.2, counted over explore + exploit trials.
+def time_to_stability(optimal, window: int = STABILITY_WINDOW, count: str = "all"):
+    """Time to stability per SPEC 5.2, counted over explore + exploit trials (count="all") or over
+    explore trials only (count="explore"; `probe_trial_index`).
 
-    optimal: [..., K] bool, probe k optimal (its moves equal n* from its jittered start).
+    optimal: [..., K] bool, probe k optimal (`probe_is_optimal`).
     Returns ([...] int32 trial index opening the first `window`-probe streak, -1 where the run never
     stabilised; [...] bool stabilised). numpy in, numpy out; jax in, jax out.
     """
+    _check_choice("count", count, STABILITY_COUNTS)
     start, found = first_streak(optimal, window)
     xp = jnp if isinstance(start, jax.Array) else np
-    return xp.where(found, probe_trial_index(start), -1).astype(xp.int32), found
+    return xp.where(found, probe_trial_index(start, count), -1).astype(xp.int32), found
 
 
 def longest_streak(optimal) -> np.ndarray:
@@ -89,23 +115,38 @@ def longest_streak(optimal) -> np.ndarray:
 
 
 PROBE_CRITERIA = ("moves", "formations")
-# The probe curves `optimal_probes` reads (checkpoints from before probe_goal lack one).
+# The probe curves `optimal_probes` reads (checkpoints from before probe_goal lack one); a run
+# without TCS has no probe_formations.
 PROBE_CURVES = ("probe_steps", "probe_opt", "probe_goal", "probe_formations")
 
 
-def probe_is_optimal(goal, steps, opt, formations, timeout: int | None, criterion="moves"):
+def probe_is_optimal(
+    goal,
+    steps,
+    opt,
+    formations,
+    timeout: int | None,
+    criterion="moves",
+    rule: str = DEFAULT_PROBE_RULE,
+    unjittered_opt=None,
+):
     """Elementwise (scalars or numpy arrays): whether probes count as optimal, SPEC 5.2.
 
-    timeout None (not TCS): reached the goal in exactly n* = `opt` moves. Under TCS, either
-    reading of SPEC 5.2 [A]:
+    The moves, by `rule` (module docstring): "unjittered", at the goal in at most `unjittered_opt`
+    moves (n* of the unjittered probe start; required by this rule); "exact", at the goal in
+    exactly n* = `opt` moves (the jittered start's).
 
-    - "moves": reached the goal in exactly n* moves and the fewest [M] formations,
-      ceil(n* / timeout); the run's own `probe_optimal` curve (`runner.probe_optimal`);
-    - "formations": reached the goal in the fewest [M] formations, however many moves. The paper
-      calls a run stable after 50 probes with "an optimal steps-to-goal value", and under TCS its
-      steps-to-goal counts [M] formations (SPEC 4.10)."""
-    if criterion not in PROBE_CRITERIA:
-        raise ValueError(f"criterion must be one of {PROBE_CRITERIA}, got {criterion!r}")
+    timeout None (not TCS): the moves alone. Under TCS, either reading of SPEC 5.2 [A]:
+
+    - "moves": the moves, by `rule`, and the fewest [M] formations, ceil(n* / timeout) with the
+      jittered start's n* = `opt`; with rule="exact" this is the run's own `probe_optimal` curve
+      (`runner.probe_optimal`);
+    - "formations": reached the goal in the fewest [M] formations, ceil(n* / timeout), however
+      many moves, so under either rule. The paper calls a run stable after 50 probes with "an
+      optimal steps-to-goal value", and under TCS its steps-to-goal counts [M] formations (SPEC
+      4.10)."""
+    _check_choice("criterion", criterion, PROBE_CRITERIA)
+    _check_choice("rule", rule, PROBE_RULES)
     opt = np.asarray(opt, int)
     optimal = np.asarray(goal, bool)
     if timeout is not None:
@@ -113,23 +154,40 @@ def probe_is_optimal(goal, steps, opt, formations, timeout: int | None, criterio
     elif criterion != "moves":
         raise ValueError(f"criterion {criterion!r} needs a TCS timeout (formations)")
     if criterion == "moves":
-        optimal = optimal & (np.asarray(steps, int) == opt)
+        steps = np.asarray(steps, int)
+        if rule == "exact":
+            optimal = optimal & (steps == opt)
+        elif unjittered_opt is None:
+            raise ValueError("rule 'unjittered' needs unjittered_opt, n* of the unjittered start")
+        else:
+            optimal = optimal & (steps <= np.asarray(unjittered_opt, int))
     return optimal
 
 
-def optimal_probes(curves: dict, timeout: int, criterion: str = "moves") -> np.ndarray:
-    """[K] bool: which of a TCS seed's probes were optimal, from its probe curves (`probe_steps`,
-    `probe_opt`, `probe_goal`, `probe_formations`), under either reading (`probe_is_optimal`)."""
-    missing = [k for k in PROBE_CURVES if k not in curves]
+def optimal_probes(
+    curves: dict,
+    timeout: int | None,
+    criterion: str = "moves",
+    rule: str = DEFAULT_PROBE_RULE,
+    unjittered_opt=None,
+) -> np.ndarray:
+    """[K] bool: which of a seed's probes were optimal, from its probe curves (`probe_steps`,
+    `probe_opt`, `probe_goal`, and under TCS `probe_formations`), by `probe_is_optimal`.
+
+    timeout: the TCS timeout, None for a run without TCS (which records no probe_formations)."""
+    needed = PROBE_CURVES if timeout is not None else PROBE_CURVES[:3]
+    missing = [k for k in needed if k not in curves]
     if missing:
-        raise ValueError(f"the curves lack {missing} (a TCS run with probes records them)")
+        raise ValueError(f"the curves lack {missing} (a run with probes records them)")
     return probe_is_optimal(
         curves["probe_goal"],
         curves["probe_steps"],
         curves["probe_opt"],
-        curves["probe_formations"],
+        curves.get("probe_formations"),
         timeout,
         criterion,
+        rule,
+        unjittered_opt,
     )
 
 

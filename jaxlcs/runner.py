@@ -31,6 +31,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import envs
+from envs.gridworld import PROBE_START
 from jaxlcs import ga, metrics, tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import empty, population_stats, weights_hash
@@ -95,10 +96,40 @@ class _OutLayout:
 
 
 def probe_optimal(config: XCSFConfig, goal: bool, steps: int, opt: int, formations: int) -> bool:
-    """Whether a probe counts as optimal (SPEC 5.2): it reached the goal in exactly n* = `opt`
-    moves and, under TCS, with the fewest [M] formations, ceil(n* / timeout)."""
+    """Whether a probe counts as optimal by the exact rule (SPEC 5.2): it reached the goal in
+    exactly n* = `opt` moves of its jittered start and, under TCS, with the fewest [M] formations,
+    ceil(n* / timeout). This is what the recorded `probe_optimal` curve holds, whatever rule
+    `Run.results` reports stability by (`probe_rules`)."""
     timeout = config.timeout if config.tcs else None
-    return bool(metrics.probe_is_optimal(goal, steps, opt, formations, timeout))
+    return bool(metrics.probe_is_optimal(goal, steps, opt, formations, timeout, rule="exact"))
+
+
+def unjittered_probe_optimum(env, params) -> int:
+    """n* from the unjittered probe start (`envs.gridworld.PROBE_START`), from the env's params
+    (29 at step 0.05, 281 at 0.005): the bound of the "unjittered" probe rule (`metrics`)."""
+    return int(env.optimal_steps(jnp.asarray(PROBE_START, jnp.float32), params))
+
+
+def probe_rules(curves: dict, config: XCSFConfig, n_star: int, cap: int) -> dict[str, np.ndarray]:
+    """{rule: [K] bool} for every rule of `metrics.PROBE_RULES`: which of a seed's probes count as
+    optimal (by moves; under TCS also the fewest formations, as the `probe_optimal` curve).
+
+    curves: the seed's curves; n_star: `unjittered_probe_optimum`; cap: the probes' move cap. The
+    "exact" rule is the recorded `probe_optimal` curve itself. Curves from before `probe_goal`
+    (old checkpoints) take a probe that ended before the cap as one that reached the goal."""
+    exact = np.asarray(curves["probe_optimal"], bool)
+    steps = np.asarray(curves["probe_steps"], int)
+    goal = curves.get("probe_goal")
+    goal = steps < cap if goal is None else np.asarray(goal, bool)
+    timeout = config.timeout if config.tcs else None
+    formations = curves.get("probe_formations") if config.tcs else None
+    out = {"exact": exact}
+    for rule in metrics.PROBE_RULES:
+        if rule != "exact":
+            out[rule] = metrics.probe_is_optimal(
+                goal, steps, curves["probe_opt"], formations, timeout, "moves", rule, n_star
+            )
+    return out
 
 
 def step_counter_names(config: XCSFConfig) -> list[str]:
@@ -752,10 +783,33 @@ class Run:
     # ---------------------------------------------------------------- results
 
     def results(self) -> dict:
-        """Per-seed curves (numpy arrays), time to stability, final structure and counters."""
+        """Per-seed curves (numpy arrays), time to stability, final structure and counters.
+
+        time_to_stability / stabilised: by `metrics.DEFAULT_PROBE_RULE` (at most n* of the
+        unjittered probe start); time_to_stability_<rule> / stabilised_<rule>: by each rule of
+        `metrics.PROBE_RULES`, the default's included (`probe_rules`). The top level's
+        "probe_rule" names the default and "unjittered_opt" its bound (None without probes). The
+        recorded `probe_optimal` curve is the exact rule's. Counted over explore + exploit trials.
+        """
         n_probe = min(len(c["probe_optimal"]) for c in self.curves)
-        optimal = np.array([c["probe_optimal"][:n_probe] for c in self.curves], bool)
-        tts, stable = metrics.time_to_stability(optimal)
+        by_rule = {}
+        n_star = None
+        if self.probes:
+            n_star = unjittered_probe_optimum(self.kernels.env, self.env_params)
+            cap = int(self.env_params.max_steps)
+            rows = [probe_rules(c, self.config, n_star, cap) for c in self.curves]
+            for rule in metrics.PROBE_RULES:
+                optimal = np.array([r[rule][:n_probe] for r in rows], bool).reshape(len(rows), -1)
+                by_rule[rule] = metrics.time_to_stability(optimal)
+        default = metrics.DEFAULT_PROBE_RULE
+
+        def stability(i: int, rule: str) -> dict:
+            tts, stable = by_rule[rule] if by_rule else (None, None)
+            return {
+                "time_to_stability": int(tts[i]) if self.probes else -1,
+                "stabilised": bool(stable[i]) if self.probes else False,
+            }
+
         per_seed = []
         for i, c in enumerate(self.curves):
             final = {n: (c[n][-1] if c[n] else float("nan")) for n in STAT_NAMES}
@@ -764,8 +818,12 @@ class Run:
                     "seed": self.seeds[i],
                     "curves": {k: np.asarray(v) for k, v in c.items()},
                     "final": final,
-                    "time_to_stability": int(tts[i]) if self.probes else -1,
-                    "stabilised": bool(stable[i]) if self.probes else False,
+                    **stability(i, default),
+                    **{
+                        f"{k}_{rule}": v
+                        for rule in metrics.PROBE_RULES
+                        for k, v in stability(i, rule).items()
+                    },
                     **{k: int(v[i]) for k, v in self.counters.items()},
                 }
             )
@@ -776,6 +834,8 @@ class Run:
             "n_trials": self.n_trials,
             "record_every": self.record_every,
             "probes": self.probes,
+            "probe_rule": default,
+            "unjittered_opt": n_star,
             "steps_taken": self.steps_taken,
             "wall_time": self.wall_time,
             "seeds": per_seed,

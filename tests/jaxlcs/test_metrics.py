@@ -14,6 +14,7 @@ from jaxlcs.metrics import (
     first_streak,
     longest_streak,
     optimal_probes,
+    probe_is_optimal,
     probe_trial_index,
     stabilised_text,
     summarise,
@@ -185,9 +186,73 @@ def test_optimal_probes_under_both_readings_of_a_tcs_optimum():
     )
     moves = [True, False, False, True, False, True]
     formations = [True, True, False, True, False, True]
-    np.testing.assert_array_equal(optimal_probes(curves, 20, "moves"), moves)
+    np.testing.assert_array_equal(optimal_probes(curves, 20, "moves", "exact"), moves)
     np.testing.assert_array_equal(optimal_probes(curves, 20, "formations"), formations)
     with pytest.raises(ValueError, match="criterion"):
         optimal_probes(curves, 20, "steps")
     with pytest.raises(ValueError, match="probe_formations"):
         optimal_probes({k: v for k, v in curves.items() if k != "probe_formations"}, 20)
+
+
+def test_probe_rules_by_hand():
+    # Step 0.05: the unjittered start needs 29 moves; jittered starts need 28 or 29.
+    steps = np.array([28, 29, 29, 28, 30, 200, 27])
+    opt = np.array([28, 28, 29, 29, 30, 29, 27])
+    goal = np.array([True, True, True, True, True, False, True])
+    exact = [True, False, True, False, True, False, True]  # steps == opt at the goal
+    unjittered = [True, True, True, True, False, False, True]  # steps <= 29 at the goal
+    got = probe_is_optimal(goal, steps, opt, None, None, rule="exact")
+    np.testing.assert_array_equal(got, exact)
+    got = probe_is_optimal(goal, steps, opt, None, None, rule="unjittered", unjittered_opt=29)
+    np.testing.assert_array_equal(got, unjittered)
+    # The default rule is the unjittered one; without TCS no probe_formations is needed.
+    curves = {"probe_steps": steps, "probe_opt": opt, "probe_goal": goal}
+    np.testing.assert_array_equal(optimal_probes(curves, None, unjittered_opt=29), unjittered)
+    np.testing.assert_array_equal(optimal_probes(curves, None, rule="exact"), exact)
+
+
+def test_probe_rules_under_tcs():
+    # timeout 20: the moves criterion also needs ceil(opt / 20) = 2 formations (3 for opt 41);
+    # the formations criterion ignores the moves, so it is the same under either rule.
+    curves = _probe_curves(
+        steps=[29, 29, 30, 28, 41],
+        opt=[28, 28, 28, 29, 41],
+        goal=[True, True, True, True, True],
+        formations=[2, 3, 2, 2, 3],
+    )
+    np.testing.assert_array_equal(
+        optimal_probes(curves, 20, "moves", "unjittered", 29), [True, False, False, True, False]
+    )
+    np.testing.assert_array_equal(
+        optimal_probes(curves, 20, "moves", "exact"), [False, False, False, False, True]
+    )
+    for rule in ("exact", "unjittered"):
+        np.testing.assert_array_equal(
+            optimal_probes(curves, 20, "formations", rule), [True, False, True, True, True]
+        )
+
+
+def test_bad_probe_rule_and_count_raise():
+    with pytest.raises(ValueError, match=r"rule must be one of \('unjittered', 'exact'\)"):
+        probe_is_optimal(True, 29, 29, None, None, rule="fewest")
+    with pytest.raises(ValueError, match="unjittered_opt"):
+        probe_is_optimal(True, 29, 29, None, None, rule="unjittered")
+    with pytest.raises(ValueError, match=r"count must be one of \('all', 'explore'\)"):
+        time_to_stability(np.ones(60, bool), W, count="learning")
+    with pytest.raises(ValueError, match="count"):
+        probe_trial_index(3, "exploit")
+
+
+def test_stability_counted_over_explore_trials_by_hand():
+    # Probes 0-6 miss, 7-56 are optimal: probe 7 follows exploit trial 2*7 + 1 = 15 (explore +
+    # exploit, 0-based) and explore trial 7 (explore trials only); a second seed never streaks.
+    seqs = np.stack([_seq((False, 7), (True, 50), (False, 3)), _seq((True, 49), (False, 11))])
+    t, ok = time_to_stability(seqs, W)
+    np.testing.assert_array_equal(t, [15, -1])
+    np.testing.assert_array_equal(ok, [True, False])
+    t, ok = time_to_stability(seqs, W, count="explore")
+    np.testing.assert_array_equal(t, [7, -1])
+    np.testing.assert_array_equal(ok, [True, False])
+    assert probe_trial_index(7, "explore") == 7 and probe_trial_index(7) == 15
+    tj, _ = jax.jit(lambda o: time_to_stability(o, W, count="explore"))(jnp.asarray(seqs))
+    np.testing.assert_array_equal(np.asarray(tj), [7, -1])

@@ -511,3 +511,49 @@ def test_parents_picked_after_the_device_loop_equal_the_steps(tcs_on):
         if checked >= 6:
             break
     assert checked >= 6
+
+
+def test_probe_rules_by_hand():
+    """`probe_rules`: exact is the recorded curve; unjittered is at the goal within n* = 29."""
+    from jaxlcs.runner import probe_rules
+
+    curves = {
+        "probe_steps": [28, 29, 29, 200, 30],
+        "probe_opt": [28, 28, 29, 29, 29],
+        "probe_goal": [True, True, True, False, True],
+        "probe_optimal": [True, False, True, False, False],
+        "probe_formations": [2, 2, 3, 10, 2],
+    }
+    got = probe_rules(curves, _cfg("snn"), 29, 200)
+    np.testing.assert_array_equal(got["exact"], [True, False, True, False, False])
+    np.testing.assert_array_equal(got["unjittered"], [True, True, True, False, False])
+    # Under TCS (timeout 20) the moves criterion also asks for ceil(opt / 20) = 2 formations.
+    got = probe_rules(curves, _cfg("snn", tcs=True, timeout=20), 29, 200)
+    np.testing.assert_array_equal(got["unjittered"], [True, True, False, False, False])
+    # Curves from before probe_goal: a probe that ended before the cap reached the goal.
+    old = {k: v for k, v in curves.items() if k != "probe_goal"}
+    got = probe_rules(old, _cfg("snn"), 29, 200)
+    np.testing.assert_array_equal(got["unjittered"], [True, True, True, False, False])
+
+
+def test_results_report_stability_under_both_probe_rules():
+    """time_to_stability is the unjittered rule's; *_exact reads the recorded probe_optimal."""
+    run = Run("gridworld", _cfg("mlp"), seeds=[0, 1], n_trials=400)
+    # Seed 0: 60 probes of 29 moves from jittered starts needing 28 (unjittered-optimal only)
+    # after 5 misses; seed 1: 60 exact probes (28 of 28) after 3 of 30 moves.
+    for c, steps, opt in (
+        (run.curves[0], [200] * 5 + [29] * 60, [29] * 5 + [28] * 60),
+        (run.curves[1], [30] * 3 + [28] * 60, [29] * 3 + [28] * 60),
+    ):
+        c["probe_steps"], c["probe_opt"] = steps, opt
+        c["probe_goal"] = goal = [s < 200 for s in steps]
+        c["probe_optimal"] = [g and s == o for s, o, g in zip(steps, opt, goal, strict=True)]
+    res = run.results()
+    assert res["probe_rule"] == "unjittered" and res["unjittered_opt"] == 29
+    s0, s1 = res["seeds"]
+    assert (s0["time_to_stability"], s0["stabilised"]) == (2 * 5 + 1, True)
+    assert (s0["time_to_stability_unjittered"], s0["stabilised_unjittered"]) == (11, True)
+    assert (s0["time_to_stability_exact"], s0["stabilised_exact"]) == (-1, False)
+    assert (s1["time_to_stability"], s1["time_to_stability_exact"]) == (7, 7)
+    # The recorded curve is left as it was: the exact rule's.
+    assert list(s0["curves"]["probe_optimal"]) == [False] * 65
