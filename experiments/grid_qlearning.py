@@ -14,7 +14,10 @@ effect no cap: none is cut once the table has learnt). At step 0.005 a uniformly
 far more moves than that to find the goal, so the cap stays at the paper's 2000 there. Probes end
 at the env's own cap (200 / 2000 moves), far above the n* (29 / 281) an optimal probe may take, so
 the cap decides no probe's optimality; it only ends greedy probes caught in a loop.
-Each row reports the time to stability under both probe rules, from the same curves.
+Each row reports the time to stability under both probe rules, from the same curves, and each
+counted two ways: over explore + exploit trials (2k + 1 for probe k, the LCS's count and the
+default) and over explore trials only (k; the only trials that learn under the default reading).
+The second halves the first; docs/readings.md weighs it as a reading of [P]'s 82.6.
 Each configuration runs all its seeds as one batched `qlearning.run`.
 When it finishes, its entry goes into `<out>/summary.json` and its curves into
 `<out>/<name>_curves.npz`, so a killed run loses no finished configuration. A rerun skips
@@ -61,6 +64,7 @@ REVERTS = {
     "additive noise": {"noise_model": "additive"},
 }
 RULES = qlearning.OPTIMAL_RULES
+COUNTS = metrics.STABILITY_COUNTS  # "all": explore + exploit trials; "explore": explore trials
 SWEEP_ALPHAS = (0.1, 0.2, 0.5, 1.0)  # SPEC 6.2: bracket [P]'s 82.6
 PROFILES = {
     # Trials are explore + exploit per seed (a probe follows each exploit trial).
@@ -93,14 +97,16 @@ def config_name(step: float, cfg: qlearning.QLearningConfig, params) -> str:
 def summarise_result(res: qlearning.QLearningResult) -> dict:
     """Per-configuration metrics (each a `metrics.summarise` dict over seeds).
 
-    stability: under the config's probe rule; stability_<rule>: under each rule of RULES.
+    stability: under the config's probe rule; stability_<rule>: under each rule of RULES, counted
+    over explore + exploit trials; stability_<rule>_explore: the same over explore trials only.
     """
     curves = res.curves
     tail = max(1, int(round(curves.exploit_steps.shape[1] * FINAL_FRACTION)))
     by_rule = {}
     for rule in RULES:
-        stab, ok = res.stability_under(rule)
-        by_rule[f"stability_{rule}"] = metrics.summarise(stab, valid=ok)
+        for count in COUNTS:
+            stab, ok = res.stability_under(rule, count)
+            by_rule[stability_key(rule, count)] = metrics.summarise(stab, valid=ok)
     return {
         "stability": metrics.summarise(res.stability, valid=res.stabilised),
         **by_rule,
@@ -110,6 +116,22 @@ def summarise_result(res: qlearning.QLearningResult) -> dict:
         ),
         "final_probe_optimal_rate": metrics.summarise(curves.probe_optimal[:, -tail:].mean(axis=1)),
     }
+
+
+def stability_key(rule: str, count: str) -> str:
+    """The metrics key of a stability under `rule`, counted as `count` says."""
+    return f"stability_{rule}" + ("" if count == "all" else f"_{count}")
+
+
+def stability_entry(m: dict, rule: str, count: str) -> dict:
+    """`metrics.summarise` dict of one rule and count; entries stored before the explore count
+    get it from the all count's values, t = 2k + 1 -> k (`metrics.probe_trial_index`)."""
+    key = stability_key(rule, count)
+    if key in m:
+        return m[key]
+    stored = m.get(stability_key(rule, "all"), m["stability"])
+    values = [np.nan if v is None else (v - 1) / 2 for v in stored["values"]]
+    return metrics.summarise(values)
 
 
 def save_curves(path: Path, res: qlearning.QLearningResult) -> None:
@@ -123,7 +145,7 @@ def table(summary: dict) -> str:
     header = [
         "configuration",
         "trials",
-        *(f"stability ({rule} rule)" for rule in RULES),
+        *(f"stability ({rule} rule, {count} trials)" for rule in RULES for count in COUNTS),
         "final exploit steps",
         "optimum",
         "final optimal probes",
@@ -134,7 +156,7 @@ def table(summary: dict) -> str:
     for name, entry in summary["configs"].items():
         m = entry["metrics"]
         paper = PAPER[entry["step"]]
-        stab = [m.get(f"stability_{rule}", m["stability"]) for rule in RULES]
+        stab = [stability_entry(m, rule, count) for rule in RULES for count in COUNTS]
         rows.append(
             [
                 name,

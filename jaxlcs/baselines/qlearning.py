@@ -169,7 +169,9 @@ class QLearningResult:
     seeds: [S] int; curves: PairRecord of numpy [S, P]; q: [S, cells*cells, 4] final tables;
     stability: [S] int32 trial index (explore + exploit, 0-based) opening the first streak of
     `STABILITY_WINDOW` optimal probes (the config's `optimal` rule), -1 if none; stabilised: [S]
-    bool. `stability_under(rule)` scores the same curves under either rule.
+    bool. `stability_under(rule, count)` scores the same curves under either rule, counted over
+    explore + exploit trials (count="all", 2k + 1 for probe k, as `stability`) or over explore
+    trials only (count="explore", k; `jaxlcs.metrics.STABILITY_COUNTS`).
     """
 
     seeds: np.ndarray
@@ -178,9 +180,11 @@ class QLearningResult:
     stability: np.ndarray
     stabilised: np.ndarray
 
-    def stability_under(self, rule: str) -> tuple[np.ndarray, np.ndarray]:
-        """(stability [S], stabilised [S]) with probes scored by `rule` (OPTIMAL_RULES)."""
-        return time_to_stability(np.asarray(optimal_probes(self.curves, rule)), STABILITY_WINDOW)
+    def stability_under(self, rule: str, count: str = "all") -> tuple[np.ndarray, np.ndarray]:
+        """(stability [S], stabilised [S]) with probes scored by `rule` (OPTIMAL_RULES), counted
+        as `count` says ("all" or "explore", `jaxlcs.metrics.time_to_stability`)."""
+        optimal = np.asarray(optimal_probes(self.curves, rule))
+        return time_to_stability(optimal, STABILITY_WINDOW, count)
 
 
 def grid_cells(step: float) -> int:

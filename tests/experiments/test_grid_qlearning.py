@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from experiments.grid_qlearning import REVERTS, main
+from experiments.grid_qlearning import REVERTS, main, stability_entry
 
 ARGV = ["--grid", "0.05", "--seeds", "2", "--trials", "20", "--no-progress"]
 DEFAULT = "step0.05-uniform-alpha0.1-first-frozen-unjittered-cap100000-probecap200"
@@ -40,6 +40,8 @@ def test_tiny_run_writes_summary_and_skips_on_rerun(tmp_path, capsys):
     none = {"mean": None, "std": None, "values": [None, None], "n": 0, "n_seeds": 2}
     for key in ("stability", "stability_unjittered", "stability_exact"):
         assert entry["metrics"][key] == none
+        if key != "stability":
+            assert entry["metrics"][key + "_explore"] == none
     assert entry["stabilised"] == [False, False]
     # Final exploit steps: per seed, the mean of the last 10% (1 of 10) exploit trials.
     final = entry["metrics"]["final_exploit_steps"]
@@ -107,3 +109,15 @@ def test_first_seed_must_not_be_negative(tmp_path):
 def test_max_moves_must_be_positive(tmp_path):
     with pytest.raises(ValueError, match="--max-moves"):
         main([*ARGV, "--max-moves", "0", "--out", str(tmp_path)])
+
+
+def test_explore_count_from_an_entry_stored_without_it():
+    """Entries stored before the explore count get it from the all count: t = 2k + 1 -> k."""
+    stored = {"values": [193.0, None, 81.0, 59.0], "n": 3, "n_seeds": 4, "mean": 111.0}
+    m = {"stability": stored, "stability_unjittered": stored}
+    got = stability_entry(m, "unjittered", "explore")
+    assert got["values"] == [96.0, None, 40.0, 29.0]  # (193 - 1) / 2, ..., by hand
+    assert got["mean"] == pytest.approx(55.0) and got["n"] == 3
+    assert stability_entry(m, "unjittered", "all") is stored
+    # The exact rule's key is absent: it falls back to the config's own stability.
+    assert stability_entry(m, "exact", "explore")["values"] == [96.0, None, 40.0, 29.0]

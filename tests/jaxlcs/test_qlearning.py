@@ -9,7 +9,14 @@ import pytest
 
 import envs
 from envs.gridworld import PROBE_START, GridParams, GridWorld, at_goal, optimal_steps
-from jaxlcs.baselines.qlearning import QLearningConfig, _choose, probe_is_optimal, run
+from jaxlcs.baselines.qlearning import (
+    PairRecord,
+    QLearningConfig,
+    QLearningResult,
+    _choose,
+    probe_is_optimal,
+    run,
+)
 from jaxlcs.metrics import time_to_stability
 
 GAMMA = 0.99
@@ -292,3 +299,37 @@ def test_exploit_learns(exploit_learns):
         # Only the explore move can have learnt: about half the seeds took N or E.
         assert 0.2 < learnt.mean() < 0.8
     assert (res.q.sum(axis=(1, 2)) == row.sum(axis=1)).all()  # nothing else changed
+
+
+def test_stability_counted_over_explore_trials_by_hand():
+    """stability_under(rule, "explore"): probe k that opens the streak counts k, not 2k + 1."""
+    pairs = 60
+    steps = np.full((2, pairs), 29)
+    steps[0, :4] = 200  # seed 0: probes 0-3 miss, 4-59 take 29 moves (optimal when n* is 29)
+    steps[1, :9] = 200  # seed 1: probes 0-8 miss, 9-59 take 29 moves
+    n_star = np.full((2, pairs), 29)
+    n_star[1, 9:] = 28  # seed 1's jittered starts need 28: optimal by the unjittered rule only
+    goal = steps < 200
+    fill = np.zeros((2, pairs), np.int32)
+    curves = PairRecord(
+        explore_steps=fill,
+        exploit_steps=fill,
+        exploit_optimal_steps=fill,
+        probe_steps=steps,
+        probe_optimal_steps=n_star,
+        probe_unjittered_steps=np.full((2, pairs), 29),
+        probe_goal=goal,
+        probe_optimal=goal,
+    )
+    res = QLearningResult(np.array([0, 1]), curves, None, None, None)
+    # By hand: seed 0's streak opens at probe 4, i.e. trial 2*4 + 1 = 9 or explore trial 4;
+    # seed 1's at probe 9 (trial 19, explore trial 9) by the unjittered rule, none by the exact.
+    for count, want in (("all", [9, 19]), ("explore", [4, 9])):
+        t, ok = res.stability_under("unjittered", count)
+        np.testing.assert_array_equal(t, want)
+        assert ok.all()
+    t, ok = res.stability_under("exact", "explore")
+    np.testing.assert_array_equal(t, [4, -1])
+    np.testing.assert_array_equal(ok, [True, False])
+    with pytest.raises(ValueError, match="count must be one of"):
+        res.stability_under("exact", "learning")
