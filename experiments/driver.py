@@ -53,10 +53,16 @@ FINAL_CURVES = {
     "final_exploit_formations": "exploit_formations",
     "final_exploit_goal": "exploit_goal",
 }
-# stability_formations: TCS runs only, time to stability counting a probe optimal when it takes
-# the fewest [M] formations, however many moves (`metrics.optimal_probes`, SPEC 5.2 [A]).
-COLUMNS = ("stability", "stability_formations", *METRIC_SOURCE, *FINAL_CURVES)
-STABILITY_COLUMNS = ("stability", "stability_formations")
+# stability: by the default probe rule (`metrics.DEFAULT_PROBE_RULE`: at the goal within n* of the
+# unjittered probe start; under TCS also the fewest [M] formations); stability_exact: by the exact
+# rule (exactly n* of the jittered start, the recorded `probe_optimal` curve); both from
+# `Run.results()`. stability_formations: TCS runs only, time to stability counting a probe optimal
+# when it takes the fewest [M] formations, however many moves (`metrics.optimal_probes`, SPEC 5.2
+# [A]; the same under either rule).
+COLUMNS = ("stability", "stability_exact", "stability_formations", *METRIC_SOURCE, *FINAL_CURVES)
+STABILITY_COLUMNS = ("stability", "stability_exact", "stability_formations")
+# Per-seed keys of `Run.results()` that are stability, not counters.
+_STABILITY_KEYS = ("time_to_stability", "stabilised")
 
 
 def shown_columns(probes: bool) -> tuple[str, ...]:
@@ -76,7 +82,8 @@ class Spec:
 
 
 def per_seed_metrics(results: dict) -> dict[str, list]:
-    """Table columns per seed from `Run.results()`; stability is None for unstabilised seeds
+    """Table columns per seed from `Run.results()`; stability (the default probe rule's) and
+    stability_exact (results from before the rules lack it) are None for unstabilised seeds
     (and stability_formations, TCS runs with probes only, `formations_stability`).
     final_exploit_*: the mean over the last 10% of exploit trials (formations under TCS only; goal:
     the share of those trials that reached the goal rather than the trial cap)."""
@@ -88,6 +95,10 @@ def per_seed_metrics(results: dict) -> dict[str, list]:
         ],
         "stabilised": [s["stabilised"] for s in seeds],
     }
+    if results.get("probes", True) and "stabilised_exact" in seeds[0]:
+        out["stability_exact"] = [
+            s["time_to_stability_exact"] if s["stabilised_exact"] else None for s in seeds
+        ]
     if results.get("probes", True):
         by_formations = formations_stability(
             [s["curves"] for s in seeds], results["config"]["timeout"], results["config"].get("tcs")
@@ -130,7 +141,7 @@ def save_curves(path: Path, results: dict) -> None:
 def summarise_config(results: dict) -> dict:
     m = per_seed_metrics(results)
     counters = [k for k in results["seeds"][0] if k not in ("seed", "curves", "final")]
-    counters = [k for k in counters if k not in ("time_to_stability", "stabilised")]
+    counters = [k for k in counters if not k.startswith(_STABILITY_KEYS)]
     entry = {
         "env": results["env"],
         "env_params": results["env_params"],
