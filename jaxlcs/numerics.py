@@ -57,11 +57,18 @@ def tree_sum(x: jax.Array, axis: int = -1) -> jax.Array:
     x = jnp.moveaxis(x, axis, -1)
     n = x.shape[-1]
     size = 1 << max(n - 1, 0).bit_length()
-    if size != n:
-        x = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (size - n,), x.dtype)], axis=-1)
-    while x.shape[-1] > 1:
-        half = x.shape[-1] // 2
-        x = x[..., :half] + x[..., half:]
+    # The padding is not materialised: at a level of `size` entries of which the first n are
+    # real, entry i < size / 2 is x[i] + x[i + size/2] where both are real and x[i] + 0 where
+    # the second is padding (the same value as the padded sum's, -0 turned into +0 included).
+    while size > 1:
+        half = size // 2
+        if n > half:
+            paired = x[..., : n - half] + x[..., half:n]
+            x = jnp.concatenate([paired, x[..., n - half : half] + 0.0], axis=-1)
+            n = half
+        else:
+            x = x + 0.0
+        size = half
     return x[..., 0]
 
 
