@@ -60,7 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from experiments.common import format_table, machine_info, write_json
-from jaxlcs import native, networks
+from jaxlcs import native, networks, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import random_networks
 from jaxlcs.runner import Run
@@ -155,6 +155,8 @@ def prefill(run: Run, key: jax.Array) -> None:
         num=put(pop.num, 1),
         alive=put(pop.alive, True),
     )
+    # Replacing the networks dropped the pattern tables (where the config has them): rebuild.
+    pop = jax.jit(jax.vmap(lambda p: xcsf.with_tables(p, cfg, run.n_inputs)))(pop)
     run.state = run.state.replace(pop=pop)
 
 

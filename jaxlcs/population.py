@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxlcs import patterns
 from jaxlcs.config import XCSFConfig
 from jaxlcs.numerics import float32_at_least, float32_at_most, tree_sum
 
@@ -83,6 +84,10 @@ class Population:
               recomputes it unless given `whash` too; the kernels that write a few networks
               update it for those (`xcsf.write_row`). `xcsf.identical` reads it to find an
               offspring's possible twins without reading every weight (SPEC 1.15).
+    table:    [C, P] uint8 or None: each classifier's high bits on every input pattern, where
+              the config evaluates by pattern tables (`jaxlcs.patterns`); kept with the networks
+              like `whash`: `replace(net=...)` without `table` drops it (None: the step then
+              evaluates every network), and the kernels that write a few networks fill theirs.
     """
 
     net: Networks
@@ -96,6 +101,7 @@ class Population:
     num: jax.Array
     alive: jax.Array
     whash: jax.Array
+    table: jax.Array | None = None
 
     @property
     def capacity(self) -> int:
@@ -107,6 +113,8 @@ def _replace_keeping_hash(self: Population, **updates) -> Population:
     that no caller can leave them stale (a stale hash would hide a twin: SPEC 1.15)."""
     if isinstance(updates.get("net"), Networks) and "whash" not in updates:
         updates["whash"] = weights_hash(updates["net"].weights)
+    if isinstance(updates.get("net"), Networks) and "table" not in updates:
+        updates["table"] = None  # stale: `xcsf.with_tables` rebuilds it
     return dataclasses.replace(self, **updates)
 
 
@@ -164,11 +172,14 @@ def live_links(legal, node_alive, n_inputs: int):
 
 
 def empty(config: XCSFConfig, n_inputs: int, n_actions: int) -> Population:
-    """An all-empty population of capacity `capacity_for(config, n_actions)` (device side)."""
+    """An all-empty population of capacity `capacity_for(config, n_actions)` (device side), with
+    an all-zero pattern table where the config uses them (`jaxlcs.patterns`)."""
+
     c = capacity_for(config, n_actions)
     h = config.max_hidden
     t, s = h + N_OUTPUTS, n_inputs + h
     f32 = jnp.float32
+    ps = patterns.for_config(config, n_inputs)
     net = Networks(
         weights=jnp.zeros((c, t, s), f32),
         enabled=jnp.zeros((c, t, s), bool),
@@ -188,6 +199,7 @@ def empty(config: XCSFConfig, n_inputs: int, n_actions: int) -> Population:
         num=jnp.zeros((c,), jnp.int32),
         alive=jnp.zeros((c,), bool),
         whash=weights_hash(net.weights),
+        table=None if ps is None else jnp.zeros((c, ps.n_patterns), jnp.uint8),
     )
 
 

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxlcs import networks, tcs
+from jaxlcs import networks, patterns, tcs
 from jaxlcs.config import XCSFConfig
 from jaxlcs.numerics import tree_sum
 from jaxlcs.population import N_OUTPUTS, Networks, Population, random_networks, weights_hash
@@ -54,8 +54,83 @@ def match_and_act(
     net: Networks, alive: jax.Array, x: jax.Array, table: jax.Array, config: XCSFConfig
 ) -> tuple[jax.Array, jax.Array]:
     """Match mask [C] and advocated env action [C] on x (SPEC 1.2, 2.6)."""
-    high = evaluate(net, x, config, x.shape[-1])
+    return read_out(evaluate(net, x, config, x.shape[-1]), alive, table)
+
+
+def read_out(high: jax.Array, alive: jax.Array, table: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Match mask [C] and advocated env action [C] from high bits [C, 3] (SPEC 1.2, 2.6)."""
     return alive & networks.matches(high), table[networks.decode(high)]
+
+
+def pattern_tables(net_rows: Networks, config: XCSFConfig, n_inputs: int) -> jax.Array:
+    """[R, P] uint8: the pattern tables of R networks (`jaxlcs.patterns`), each network
+    evaluated from fresh membranes on a representative input of every pattern, by the kernel
+    that evaluates the population (`networks.evaluate`, one input per classifier)."""
+    ps = patterns.for_config(config, n_inputs)
+    n_rows, n_pat = net_rows.node_alive.shape[0], ps.n_patterns
+    copies = jax.tree.map(lambda a: jnp.repeat(a, n_pat, axis=0), net_rows)
+    x = jnp.tile(jnp.asarray(ps.inputs()), (n_rows, 1))
+    state = networks.initial_state(config.net, n_rows * n_pat, n_inputs, config)
+    high, _ = networks.evaluate(config.net, copies, x, state, config)
+    return patterns.encode(high).reshape(n_rows, n_pat)
+
+
+def with_tables(pop: Population, config: XCSFConfig, n_inputs: int) -> Population:
+    """`pop` with every row's pattern table (re)built where the config uses tables, else as it
+    is: for a population whose networks were replaced wholesale (which drops the tables)."""
+    if patterns.for_config(config, n_inputs) is None:
+        return pop
+    # In blocks of 256 rows, so that the evaluation's working set stays small.
+    c = pop.capacity
+    block = min(256, c)
+    starts = list(range(0, c - block + 1, block))
+    if starts[-1] + block < c:
+        starts.append(c - block)
+    tables = [
+        pattern_tables(jax.tree.map(lambda a, s=s: a[s : s + block], pop.net), config, n_inputs)
+        for s in starts
+    ]
+    table = jnp.zeros((c, tables[0].shape[1]), jnp.uint8)
+    for s, t in zip(starts, tables, strict=True):
+        table = table.at[s : s + block].set(t)
+    return pop.replace(table=table)
+
+
+def population_high(pop: Population, x: jax.Array, config: XCSFConfig) -> jax.Array:
+    """High bits [C, 3] of every classifier on x [I], membranes fresh (non-TCS, SPEC 2.7): one
+    gather from the pattern tables where the population has them and x's pattern is certain,
+    else (`evaluate_if`: only when some seed needs it) the evaluation of every network."""
+    n_inputs = x.shape[-1]
+    ps = patterns.for_config(config, n_inputs)
+    if ps is None or pop.table is None:
+        return evaluate(pop.net, x, config, n_inputs)
+    p, certain = patterns.pattern_of(ps, x)
+    looked_up = patterns.decode(jnp.take(pop.table, p, axis=1))
+    # The fallback's loop carries the fresh membranes: a body that did not depend on its carry
+    # would be hoisted out of the loop by XLA, and run at every step.
+    fresh = networks.initial_state(config.net, pop.capacity, n_inputs, config)
+    evaluated, _ = evaluate_if(~certain, pop.net, x, fresh, config)
+    return jnp.where(certain, looked_up, evaluated)
+
+
+def write_tables(
+    table: jax.Array | None,
+    slots: jax.Array,
+    net_rows: Networks,
+    config: XCSFConfig,
+    n_inputs: int,
+    seed: jax.Array | None = None,
+) -> jax.Array | None:
+    """`table` with the pattern tables of the networks `write_networks` writes (same slots, same
+    order: a later write to a slot wins); None stays None."""
+    if table is None:
+        return None
+    rows = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
+    new = pattern_tables(rows, config, n_inputs)
+    for q in range(slots.shape[0]):
+        at = slots[q] if seed is None else (seed, slots[q])
+        table = table.at[at].set(new[q], mode="drop")
+    return table
 
 
 # The members of a TCS set in control are evaluated this many at a time, gathered from the
@@ -195,6 +270,32 @@ def update_set(
     )
 
 
+UPDATED = ("exp", "pred_w", "error", "as_size", "fitness")  # the fields `update_set` changes
+
+
+def update_set_if(
+    do: jax.Array,
+    pop: Population,
+    in_set: jax.Array,
+    x: jax.Array,
+    payoff: jax.Array,
+    config: XCSFConfig,
+) -> Population:
+    """`update_set(pop, in_set & do, ...)`, which changes nothing where `do` is False, run only
+    where `do`: a loop of at most one round (under `vmap` over seeds: when some seed's `do`)
+    that carries only the fields the update changes."""
+
+    def cond(carry):
+        return (carry[0] == 0) & do
+
+    def body(carry):
+        new = update_set(pop.replace(**carry[1]), in_set, x, payoff, config)
+        return jnp.int32(1), {k: getattr(new, k) for k in UPDATED}
+
+    init = (jnp.int32(0), {k: getattr(pop, k) for k in UPDATED})
+    return pop.replace(**jax.lax.while_loop(cond, body, init)[1])
+
+
 def ga_due(pop: Population, in_set: jax.Array, t: jax.Array, theta_ga: float) -> jax.Array:
     """SPEC 1.12: t - (numerosity-weighted mean ts of the set) > theta_GA, for a non-empty set."""
     num = jnp.where(in_set, pop.num, 0).astype(pop.ts.dtype)
@@ -275,21 +376,33 @@ def write_row(
     as_size: jax.Array,
     ts: jax.Array,
     row_hash: jax.Array | None = None,
+    table_row: jax.Array | None = None,
 ) -> Population:
     """Place a new classifier (num 1, exp 0) in slot i. An index >= capacity writes nothing, so
     callers skip a write with `jnp.where(ok, slot, capacity)` instead of selecting whole arrays.
     With `net_row` None the networks are left as they are (`insert_offspring_rows`), and
-    `row_hash` (the weights_hash of the network the caller writes there) goes in `whash`."""
+    `row_hash` (the weights_hash of the network the caller writes there) goes in `whash`; the
+    caller writes its pattern table too (`write_tables`). With `net_row`, a population with
+    pattern tables needs `table_row`, the new network's table (`pattern_tables`)."""
 
     def put(a, v):
         return a.at[i].set(v, mode="drop")
 
+    table = pop.table
     if net_row is not None:
         row_hash = weights_hash(net_row.weights)
+        if table is not None:
+            if table_row is None:
+                raise ValueError(
+                    "write_row of a network into a population with pattern "
+                    "tables needs its table_row (xcsf.pattern_tables)"
+                )
+            table = put(table, table_row)
     elif row_hash is None:
         raise ValueError("write_row needs net_row or row_hash (the hash of what goes there)")
     return pop.replace(
         net=pop.net if net_row is None else jax.tree.map(put, pop.net, net_row),
+        table=table,
         whash=put(pop.whash, row_hash),
         rates=put(pop.rates, rates_row),
         pred_w=put(pop.pred_w, pred_w_row),
@@ -441,10 +554,15 @@ def cover(
         cand, cand_rates = random_networks(k_net, batch, config, n_inputs)
         c_match, c_act = match_and_act(cand, jnp.ones((batch,), bool), x, table, config)
         need = missing(m, a, p.alive)
+        goods = [c_match & (c_act == action) for action in range(n_actions)]
+        winners = jnp.stack([jnp.argmax(good) for good in goods])
+        if p.table is not None:  # the pattern tables of each action's candidate
+            rows = jax.tree.map(lambda leaf: leaf[winners], cand)
+            tables = pattern_tables(rows, config, n_inputs)
         for action in range(n_actions):
-            good = c_match & (c_act == action)
+            good = goods[action]
             ok = need[action] & jnp.any(good)
-            j = jnp.argmax(good)
+            j = winners[action]
             slot = jnp.where(ok, first_free(p.alive), p.capacity)
             row = jax.tree.map(lambda leaf, j=j: leaf[j], cand)
             p = write_row(
@@ -457,6 +575,7 @@ def cover(
                 jnp.asarray(config.fitness_init, f32),
                 jnp.asarray(1.0, f32),
                 t,
+                table_row=None if p.table is None else tables[action],
             )
             m = m.at[slot].set(True, mode="drop")
             a = a.at[slot].set(action, mode="drop")
@@ -679,7 +798,7 @@ class Kernels:
         1.18). Returns (pop, t, ga, draw): draw = (key, fitness, in_set), what `parents_of` picks
         the parents from."""
         cfg = self.config
-        pop = update_set(pop, in_set & do, x, payoff, cfg)
+        pop = update_set_if(do, pop, in_set, x, payoff, cfg)
         t = t + do.astype(t.dtype)
         ga = do & explore & ga_due(pop, in_set, t, cfg.theta_ga)
         pop = pop.replace(ts=jnp.where(in_set & ga, t, pop.ts))
@@ -714,7 +833,7 @@ class Kernels:
         key, k_cover, k_act, k_env, k_reset, k_p1, k_p2 = jax.random.split(s.key, 7)
         pop = s.pop
         x = s.obs
-        match, act = match_and_act(pop.net, pop.alive, x, self.table, cfg)
+        match, act = read_out(population_high(pop, x, cfg), pop.alive, self.table)
         pop, match, act, cover_failed, born = cover(
             pop, k_cover, x, match, act, s.t, self.table, self.n_actions, cfg
         )
@@ -922,7 +1041,10 @@ def insert_offspring(
         pop, key, net_rows, rates_rows, pred_w_rows, params, valid, config, merge_rates
     )
     # insert_offspring_rows has written their hashes (whash) already.
-    return pop.replace(net=write_networks(pop.net, slots, net_rows), whash=pop.whash), born
+    n_inputs = pop.pred_w.shape[-1] - 1
+    table = write_tables(pop.table, slots, net_rows, config, n_inputs)
+    net = write_networks(pop.net, slots, net_rows)
+    return pop.replace(net=net, whash=pop.whash, table=table), born
 
 
 def write_networks(

@@ -93,7 +93,9 @@ def arrays_of(run: Run, results: dict) -> dict[str, np.ndarray]:
             out[f"curve/{i}/{k}"] = np.asarray(v)
     leaves = jax.tree_util.tree_flatten_with_path(jax.device_get(run.state.pop))[0]
     for path, leaf in leaves:
-        out["pop/" + jax.tree_util.keystr(path)] = np.asarray(leaf)
+        name = jax.tree_util.keystr(path)
+        if name != ".table":  # the pattern tables are derived from the networks
+            out["pop/" + name] = np.asarray(leaf)
     return out
 
 
