@@ -155,8 +155,8 @@ def prefill(run: Run, key: jax.Array) -> None:
         num=put(pop.num, 1),
         alive=put(pop.alive, True),
     )
-    # Replacing the networks dropped the pattern tables (where the config has them): rebuild.
-    pop = jax.jit(jax.vmap(lambda p: xcsf.with_tables(p, cfg, run.n_inputs)))(pop)
+    # Replacing the networks dropped the evaluation cache (where the config has one): rebuild.
+    pop = jax.jit(jax.vmap(lambda p: xcsf.with_cache(p, cfg, run.n_inputs)))(pop)
     run.state = run.state.replace(pop=pop)
 
 

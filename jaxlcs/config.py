@@ -91,10 +91,11 @@ class XCSFConfig:
     # as many as XLA's CPU thread pool has (one per core), 1 = one. The results do not depend on
     # it (each classifier is computed alone).
     snn_kernel_threads: int = 0
-    # Fresh-membrane spiking classifiers (no TCS) match and act by pattern tables filled at birth
-    # (jaxlcs.patterns): the same results bit for bit as evaluating every network each step,
-    # which False does.
-    pattern_tables: bool = True
+    # The step evaluates the networks from a per-classifier cache filled at birth
+    # (Population.cache): fresh-membrane spiking classifiers (no TCS) by pattern tables
+    # (jaxlcs.patterns), the MLP from its enabled weights. The same results bit for bit as
+    # evaluating every genome each step, which False does.
+    eval_cache: bool = True
     # Topology (SPEC 2.1, 2.8, 3.4)
     initial_hidden: int = 1
     max_hidden: int = 16
@@ -166,8 +167,8 @@ class XCSFConfig:
         _check_choice("snn_input", self.snn_input, SNN_INPUTS)
         _check_choice("snn_kernel", self.snn_kernel, SNN_KERNELS)
         _check_int("snn_kernel_threads", self.snn_kernel_threads, 0, 1024)
-        if not isinstance(self.pattern_tables, bool):
-            raise ValueError(f"pattern_tables must be a bool, got {self.pattern_tables!r}")
+        if not isinstance(self.eval_cache, bool):
+            raise ValueError(f"eval_cache must be a bool, got {self.eval_cache!r}")
         _check_int("max_hidden", self.max_hidden, 1, 256)
         _check_int("initial_hidden", self.initial_hidden, 1, self.max_hidden)
         _check_range("birth_link_p", self.birth_link_p, 0.0, 1.0)

@@ -38,3 +38,30 @@ def outputs(net: Networks, x: jax.Array) -> jax.Array:
 def evaluate(net: Networks, x: jax.Array) -> jax.Array:
     """High bits [C, O] bool of every classifier (Networks with leading axis C) on x [I]."""
     return outputs(net, x) > HIGH
+
+
+def cached_weights(net: Networks) -> dict[str, jax.Array]:
+    """The evaluation cache of classifiers (Networks with leading axis R): the enabled
+    input->hidden weights "w_hid" [R, H, I] and hidden->output weights "w_out" [R, O, H], the
+    slices `forward` takes (`jaxlcs.population.Population.cache`)."""
+    n_hidden = net.node_alive.shape[-1]
+    n_in = net.weights.shape[-1] - n_hidden
+    w = jnp.where(net.enabled, net.weights, 0.0)
+    return {"w_hid": w[:, :n_hidden, :n_in], "w_out": w[:, n_hidden:, n_in:]}
+
+
+def _forward_cached(w_hid, w_out, bias, node_alive, x):
+    """`forward` of one classifier from its cached weights: the same operations."""
+    n_hidden = node_alive.shape[-1]
+    hidden = jax.nn.sigmoid(w_hid @ x + bias[:n_hidden])
+    hidden = jnp.where(node_alive, hidden, 0.0)
+    return jax.nn.sigmoid(w_out @ hidden + bias[n_hidden:])
+
+
+def evaluate_cached(cache: dict[str, jax.Array], net: Networks, x: jax.Array) -> jax.Array:
+    """`evaluate` from the cached weights (`cached_weights`) and the networks' biases and live
+    neurons, which reads a fifth of the memory: high bits [C, O] bool on x [I]."""
+    out = jax.vmap(_forward_cached, in_axes=(0, 0, 0, 0, None))(
+        cache["w_hid"], cache["w_out"], net.bias, net.node_alive, x
+    )
+    return out > HIGH

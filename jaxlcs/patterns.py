@@ -20,7 +20,7 @@ representatives by the same kernel as the population's evaluation (`networks.eva
 
 Tables are built only where all of this holds: spiking nets, no TCS (whose membranes persist
 within a trial), input neurons (not the "current" ablation), and at most `MAX_PATTERNS` patterns.
-`XCSFConfig.pattern_tables` = False switches them off (the evaluation the tables replace).
+`XCSFConfig.eval_cache` = False switches them off (the evaluation the tables replace).
 """
 
 from __future__ import annotations
@@ -118,7 +118,7 @@ def _scan(a: float, b: float, c: float, c_ini: float, mthresh: float, window: in
 def for_config(config: XCSFConfig, n_inputs: int) -> PatternSet | None:
     """The pattern set of a config, or None where tables do not apply (module docstring)."""
     if not (
-        config.pattern_tables
+        config.eval_cache
         and config.net == "snn"
         and not config.tcs
         and config.snn_input == "neurons"

@@ -84,10 +84,12 @@ class Population:
               recomputes it unless given `whash` too; the kernels that write a few networks
               update it for those (`xcsf.write_row`). `xcsf.identical` reads it to find an
               offspring's possible twins without reading every weight (SPEC 1.15).
-    table:    [C, P] uint8 or None: each classifier's high bits on every input pattern, where
-              the config evaluates by pattern tables (`jaxlcs.patterns`); kept with the networks
-              like `whash`: `replace(net=...)` without `table` drops it (None: the step then
-              evaluates every network), and the kernels that write a few networks fill theirs.
+    cache:    dict of [C, ...] arrays or None, what the step evaluates the networks from where
+              the config has `eval_cache` (`cache_shapes`): an SNN's pattern tables ("table"
+              [C, P] uint8, `jaxlcs.patterns`) or an MLP's enabled weights ("w_hid" [C, H, I],
+              "w_out" [C, O, H]). Derived from the networks and kept with them like `whash`:
+              `replace(net=...)` without `cache` drops it (None: the step evaluates every genome),
+              `xcsf.with_cache` rebuilds it, the kernels that write a few networks write theirs.
     """
 
     net: Networks
@@ -101,7 +103,7 @@ class Population:
     num: jax.Array
     alive: jax.Array
     whash: jax.Array
-    table: jax.Array | None = None
+    cache: dict | None = None
 
     @property
     def capacity(self) -> int:
@@ -113,8 +115,8 @@ def _replace_keeping_hash(self: Population, **updates) -> Population:
     that no caller can leave them stale (a stale hash would hide a twin: SPEC 1.15)."""
     if isinstance(updates.get("net"), Networks) and "whash" not in updates:
         updates["whash"] = weights_hash(updates["net"].weights)
-    if isinstance(updates.get("net"), Networks) and "table" not in updates:
-        updates["table"] = None  # stale: `xcsf.with_tables` rebuilds it
+    if isinstance(updates.get("net"), Networks) and "cache" not in updates:
+        updates["cache"] = None  # stale: `xcsf.with_cache` rebuilds it
     return dataclasses.replace(self, **updates)
 
 
@@ -171,15 +173,28 @@ def live_links(legal, node_alive, n_inputs: int):
     return legal & target_ok[..., :, None] & source_ok[..., None, :]
 
 
+def cache_shapes(config: XCSFConfig, n_inputs: int) -> dict | None:
+    """The evaluation cache of one classifier, {name: (shape, dtype)}, or None where the config
+    has none (`Population.cache`): the SNN's pattern tables where they apply (fresh membranes,
+    `jaxlcs.patterns`), the MLP's enabled input->hidden and hidden->output weights."""
+    if not config.eval_cache:
+        return None
+    if config.net == "mlp":
+        h = config.max_hidden
+        return {"w_hid": ((h, n_inputs), jnp.float32), "w_out": ((N_OUTPUTS, h), jnp.float32)}
+    ps = patterns.for_config(config, n_inputs)
+    return None if ps is None else {"table": ((ps.n_patterns,), jnp.uint8)}
+
+
 def empty(config: XCSFConfig, n_inputs: int, n_actions: int) -> Population:
     """An all-empty population of capacity `capacity_for(config, n_actions)` (device side), with
-    an all-zero pattern table where the config uses them (`jaxlcs.patterns`)."""
+    an all-zero evaluation cache where the config has one (`cache_shapes`)."""
 
     c = capacity_for(config, n_actions)
     h = config.max_hidden
     t, s = h + N_OUTPUTS, n_inputs + h
     f32 = jnp.float32
-    ps = patterns.for_config(config, n_inputs)
+    shapes = cache_shapes(config, n_inputs)
     net = Networks(
         weights=jnp.zeros((c, t, s), f32),
         enabled=jnp.zeros((c, t, s), bool),
@@ -199,7 +214,9 @@ def empty(config: XCSFConfig, n_inputs: int, n_actions: int) -> Population:
         num=jnp.zeros((c,), jnp.int32),
         alive=jnp.zeros((c,), bool),
         whash=weights_hash(net.weights),
-        table=None if ps is None else jnp.zeros((c, ps.n_patterns), jnp.uint8),
+        cache=None
+        if shapes is None
+        else {k: jnp.zeros((c,) + shape, dtype) for k, (shape, dtype) in shapes.items()},
     )
 
 

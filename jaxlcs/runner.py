@@ -266,9 +266,9 @@ def _build(
         new = k.forget_born(one.replace(pop=pop), born)
         rest = jax.tree.map(lambda a, b: a.at[i].set(b), rest, new)
         nets = xcsf.write_networks(nets, slots, net_rows, seed=i)
-        table = xcsf.write_tables(rest.pop.table, slots, net_rows, config, k.n_inputs, seed=i)
+        cache = xcsf.write_cache(rest.pop.cache, slots, net_rows, config, k.n_inputs, seed=i)
         # whash holds the offspring's hashes already (xcsf.insert_offspring_rows).
-        return rest.replace(pop=rest.pop.replace(net=nets, whash=rest.pop.whash, table=table))
+        return rest.replace(pop=rest.pop.replace(net=nets, whash=rest.pop.whash, cache=cache))
 
     one_seed = jax.eval_shape(init_one, jax.random.PRNGKey(0))
     layout = _OutLayout.of(jax.eval_shape(k.step, one_seed)[1])

@@ -13,10 +13,17 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxlcs import networks, patterns, tcs
+from jaxlcs import mlp, networks, patterns, tcs
 from jaxlcs.config import XCSFConfig
 from jaxlcs.numerics import tree_sum
-from jaxlcs.population import N_OUTPUTS, Networks, Population, random_networks, weights_hash
+from jaxlcs.population import (
+    N_OUTPUTS,
+    Networks,
+    Population,
+    cache_shapes,
+    random_networks,
+    weights_hash,
+)
 
 # SPEC 2.6: (out1, out2) codes (H,H)=0, (H,L)=1, (L,H)=2, (L,L)=3 -> environment action index.
 DECODE_TABLES: dict[str, tuple[int, ...]] = {
@@ -75,10 +82,21 @@ def pattern_tables(net_rows: Networks, config: XCSFConfig, n_inputs: int) -> jax
     return patterns.encode(high).reshape(n_rows, n_pat)
 
 
-def with_tables(pop: Population, config: XCSFConfig, n_inputs: int) -> Population:
-    """`pop` with every row's pattern table (re)built where the config uses tables, else as it
-    is: for a population whose networks were replaced wholesale (which drops the tables)."""
-    if patterns.for_config(config, n_inputs) is None:
+def cache_rows(net_rows: Networks, config: XCSFConfig, n_inputs: int) -> dict | None:
+    """The evaluation cache (`Population.cache`) of R networks, {name: [R, ...]}, or None where
+    the config has none (`population.cache_shapes`)."""
+    shapes = cache_shapes(config, n_inputs)
+    if shapes is None:
+        return None
+    if "table" in shapes:
+        return {"table": pattern_tables(net_rows, config, n_inputs)}
+    return mlp.cached_weights(net_rows)
+
+
+def with_cache(pop: Population, config: XCSFConfig, n_inputs: int) -> Population:
+    """`pop` with every row's evaluation cache (re)built where the config has one, else as it
+    is: for a population whose networks were replaced wholesale (which drops the cache)."""
+    if cache_shapes(config, n_inputs) is None:
         return pop
     # In blocks of 256 rows, so that the evaluation's working set stays small.
     c = pop.capacity
@@ -86,26 +104,29 @@ def with_tables(pop: Population, config: XCSFConfig, n_inputs: int) -> Populatio
     starts = list(range(0, c - block + 1, block))
     if starts[-1] + block < c:
         starts.append(c - block)
-    tables = [
-        pattern_tables(jax.tree.map(lambda a, s=s: a[s : s + block], pop.net), config, n_inputs)
-        for s in starts
-    ]
-    table = jnp.zeros((c, tables[0].shape[1]), jnp.uint8)
-    for s, t in zip(starts, tables, strict=True):
-        table = table.at[s : s + block].set(t)
-    return pop.replace(table=table)
+    cache = None
+    for s in starts:
+        rows = cache_rows(jax.tree.map(lambda a, s=s: a[s : s + block], pop.net), config, n_inputs)
+        if cache is None:
+            cache = {k: jnp.zeros((c,) + v.shape[1:], v.dtype) for k, v in rows.items()}
+        cache = {k: cache[k].at[s : s + block].set(rows[k]) for k in cache}
+    return pop.replace(cache=cache)
 
 
 def population_high(pop: Population, x: jax.Array, config: XCSFConfig) -> jax.Array:
-    """High bits [C, 3] of every classifier on x [I], membranes fresh (non-TCS, SPEC 2.7): one
-    gather from the pattern tables where the population has them and x's pattern is certain,
-    else (`evaluate_if`: only when some seed needs it) the evaluation of every network."""
+    """High bits [C, 3] of every classifier on x [I], membranes fresh (non-TCS, SPEC 2.7), from
+    the evaluation cache where the population has one: the MLP's forward pass from its cached
+    weights (the same operations), or for the SNN one gather from the pattern tables where x's
+    pattern is certain, else (`evaluate_if`: only when some seed needs it) the evaluation of
+    every network."""
     n_inputs = x.shape[-1]
-    ps = patterns.for_config(config, n_inputs)
-    if ps is None or pop.table is None:
+    if pop.cache is None:
         return evaluate(pop.net, x, config, n_inputs)
+    if config.net == "mlp":
+        return mlp.evaluate_cached(pop.cache, pop.net, x)
+    ps = patterns.for_config(config, n_inputs)
     p, certain = patterns.pattern_of(ps, x)
-    looked_up = patterns.decode(jnp.take(pop.table, p, axis=1))
+    looked_up = patterns.decode(jnp.take(pop.cache["table"], p, axis=1))
     # The fallback's loop carries the fresh membranes: a body that did not depend on its carry
     # would be hoisted out of the loop by XLA, and run at every step.
     fresh = networks.initial_state(config.net, pop.capacity, n_inputs, config)
@@ -113,24 +134,24 @@ def population_high(pop: Population, x: jax.Array, config: XCSFConfig) -> jax.Ar
     return jnp.where(certain, looked_up, evaluated)
 
 
-def write_tables(
-    table: jax.Array | None,
+def write_cache(
+    cache: dict | None,
     slots: jax.Array,
     net_rows: Networks,
     config: XCSFConfig,
     n_inputs: int,
     seed: jax.Array | None = None,
-) -> jax.Array | None:
-    """`table` with the pattern tables of the networks `write_networks` writes (same slots, same
-    order: a later write to a slot wins); None stays None."""
-    if table is None:
+) -> dict | None:
+    """`cache` with the evaluation caches of the networks `write_networks` writes (same slots,
+    same order: a later write to a slot wins); None stays None."""
+    if cache is None:
         return None
     rows = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
-    new = pattern_tables(rows, config, n_inputs)
+    new = cache_rows(rows, config, n_inputs)
     for q in range(slots.shape[0]):
         at = slots[q] if seed is None else (seed, slots[q])
-        table = table.at[at].set(new[q], mode="drop")
-    return table
+        cache = {k: v.at[at].set(new[k][q], mode="drop") for k, v in cache.items()}
+    return cache
 
 
 # The members of a TCS set in control are evaluated this many at a time, gathered from the
@@ -376,33 +397,33 @@ def write_row(
     as_size: jax.Array,
     ts: jax.Array,
     row_hash: jax.Array | None = None,
-    table_row: jax.Array | None = None,
+    cache_row: dict | None = None,
 ) -> Population:
     """Place a new classifier (num 1, exp 0) in slot i. An index >= capacity writes nothing, so
     callers skip a write with `jnp.where(ok, slot, capacity)` instead of selecting whole arrays.
     With `net_row` None the networks are left as they are (`insert_offspring_rows`), and
     `row_hash` (the weights_hash of the network the caller writes there) goes in `whash`; the
-    caller writes its pattern table too (`write_tables`). With `net_row`, a population with
-    pattern tables needs `table_row`, the new network's table (`pattern_tables`)."""
+    caller writes its evaluation cache too (`write_cache`). With `net_row`, a population with
+    an evaluation cache needs `cache_row`, the new network's (`cache_rows` of one row)."""
 
     def put(a, v):
         return a.at[i].set(v, mode="drop")
 
-    table = pop.table
+    cache = pop.cache
     if net_row is not None:
         row_hash = weights_hash(net_row.weights)
-        if table is not None:
-            if table_row is None:
+        if cache is not None:
+            if cache_row is None:
                 raise ValueError(
-                    "write_row of a network into a population with pattern "
-                    "tables needs its table_row (xcsf.pattern_tables)"
+                    "write_row of a network into a population with an evaluation cache needs "
+                    "its cache_row (xcsf.cache_rows)"
                 )
-            table = put(table, table_row)
+            cache = {k: put(v, cache_row[k]) for k, v in cache.items()}
     elif row_hash is None:
         raise ValueError("write_row needs net_row or row_hash (the hash of what goes there)")
     return pop.replace(
         net=pop.net if net_row is None else jax.tree.map(put, pop.net, net_row),
-        table=table,
+        cache=cache,
         whash=put(pop.whash, row_hash),
         rates=put(pop.rates, rates_row),
         pred_w=put(pop.pred_w, pred_w_row),
@@ -556,9 +577,8 @@ def cover(
         need = missing(m, a, p.alive)
         goods = [c_match & (c_act == action) for action in range(n_actions)]
         winners = jnp.stack([jnp.argmax(good) for good in goods])
-        if p.table is not None:  # the pattern tables of each action's candidate
-            rows = jax.tree.map(lambda leaf: leaf[winners], cand)
-            tables = pattern_tables(rows, config, n_inputs)
+        if p.cache is not None:  # the evaluation caches of each action's candidate
+            caches = cache_rows(jax.tree.map(lambda leaf: leaf[winners], cand), config, n_inputs)
         for action in range(n_actions):
             good = goods[action]
             ok = need[action] & jnp.any(good)
@@ -575,7 +595,7 @@ def cover(
                 jnp.asarray(config.fitness_init, f32),
                 jnp.asarray(1.0, f32),
                 t,
-                table_row=None if p.table is None else tables[action],
+                cache_row=None if p.cache is None else {k: v[action] for k, v in caches.items()},
             )
             m = m.at[slot].set(True, mode="drop")
             a = a.at[slot].set(action, mode="drop")
@@ -906,7 +926,10 @@ class Kernels:
             return tcs.resolve(key, aset, match, weight, s.t_i, cfg.timeout, force=s.end_set)
 
         if cfg.net != "snn":
-            high, mem_new = networks.evaluate(cfg.net, pop.net, x, mem0, cfg)
+            if pop.cache is not None:  # the MLP's cached weights (stateless: no membranes)
+                high, mem_new = mlp.evaluate_cached(pop.cache, pop.net, x), mem0
+            else:
+                high, mem_new = networks.evaluate(cfg.net, pop.net, x, mem0, cfg)
             res = resolve(high)
             evaluated = ~s.chain | res.drop | aset  # [M] forms (everyone), else [A]'s members
             mem = jax.tree.map(lambda n, o: jnp.where(_rows(evaluated, n), n, o), mem_new, s.mem)
@@ -1042,9 +1065,9 @@ def insert_offspring(
     )
     # insert_offspring_rows has written their hashes (whash) already.
     n_inputs = pop.pred_w.shape[-1] - 1
-    table = write_tables(pop.table, slots, net_rows, config, n_inputs)
+    cache = write_cache(pop.cache, slots, net_rows, config, n_inputs)
     net = write_networks(pop.net, slots, net_rows)
-    return pop.replace(net=net, whash=pop.whash, table=table), born
+    return pop.replace(net=net, whash=pop.whash, cache=cache), born
 
 
 def write_networks(

@@ -94,7 +94,7 @@ def arrays_of(run: Run, results: dict) -> dict[str, np.ndarray]:
     leaves = jax.tree_util.tree_flatten_with_path(jax.device_get(run.state.pop))[0]
     for path, leaf in leaves:
         name = jax.tree_util.keystr(path)
-        if name != ".table":  # the pattern tables are derived from the networks
+        if not name.startswith(".cache"):  # derived from the networks (Population.cache)
             out["pop/" + name] = np.asarray(leaf)
     return out
 

@@ -47,15 +47,16 @@ def test_tables_apply_only_to_fresh_membrane_spiking_nets():
     assert patterns.for_config(XCSFConfig(net="mlp"), 2) is None
     assert patterns.for_config(XCSFConfig(net="snn", tcs=True), 2) is None
     assert patterns.for_config(XCSFConfig(net="snn", snn_input="current"), 2) is None
-    assert patterns.for_config(XCSFConfig(net="snn", pattern_tables=False), 2) is None
+    assert patterns.for_config(XCSFConfig(net="snn", eval_cache=False), 2) is None
     assert patterns.for_config(XCSFConfig(net="snn"), 8) is None  # 5^8 > MAX_PATTERNS
-    assert empty(XCSFConfig(net="mlp", N=10), 2, 4).table is None
-    assert empty(XCSFConfig(net="snn", N=10), 2, 4).table.shape == (14, 25)
+    assert empty(XCSFConfig(net="snn", tcs=True, N=10), 2, 4).cache is None
+    assert empty(XCSFConfig(net="snn", N=10), 2, 4).cache["table"].shape == (14, 25)
+    assert empty(XCSFConfig(net="snn", N=10, eval_cache=False), 2, 4).cache is None
 
 
 def test_bad_pattern_tables_value_raises():
-    with pytest.raises(ValueError, match="pattern_tables"):
-        XCSFConfig(pattern_tables="yes")
+    with pytest.raises(ValueError, match="eval_cache"):
+        XCSFConfig(eval_cache="yes")
 
 
 @pytest.mark.parametrize("kernel", ["native", "xla"])
@@ -67,8 +68,8 @@ def test_lookup_equals_evaluation_of_every_network(kernel):
     pop = empty(cfg, 2, 4)
     pop = pop.replace(net=jax.tree.map(lambda a, v: a.at[:300].set(v), pop.net, net))
     pop = pop.replace(alive=pop.alive.at[:300].set(True))
-    assert pop.table is None  # replacing the networks dropped the tables
-    pop = xcsf.with_tables(pop, cfg, 2)
+    assert pop.cache is None  # replacing the networks dropped the tables
+    pop = xcsf.with_cache(pop, cfg, 2)
     ps = patterns.for_config(cfg, 2)
     xs = jax.random.uniform(jax.random.PRNGKey(4), (60, 2))
     # Inputs right at a train boundary are uncertain and take the evaluation.
@@ -81,7 +82,7 @@ def test_lookup_equals_evaluation_of_every_network(kernel):
         p, certain = patterns.pattern_of(ps, x)
         if bool(certain):
             n_distinct.add(int(p))
-            table_high = patterns.decode(pop.table[:, int(p)])
+            table_high = patterns.decode(pop.cache["table"][:, int(p)])
             np.testing.assert_array_equal(np.asarray(table_high), np.asarray(want))
         np.testing.assert_array_equal(np.asarray(lookup(pop, x)), np.asarray(want))
     assert len(n_distinct) >= 10  # the inputs exercised many patterns
