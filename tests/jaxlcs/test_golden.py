@@ -32,7 +32,18 @@ def optimised_xla():
     jax.config.update("jax_disable_most_optimizations", before)
 
 
-@pytest.mark.parametrize("case", sorted(make_golden.CASES))
+# The grid's SNN and MLP cases run in the default suite; the TCS and mountain-car ones (as long
+# again) in the slow tests, which CI runs too.
+DEFAULT_CASES = ("grid-snn", "grid-mlp")
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        c if c in DEFAULT_CASES else pytest.param(c, marks=pytest.mark.slow)
+        for c in make_golden.CASES
+    ],
+)
 def test_golden_run_reproduced_bit_for_bit(case, optimised_xla):
     spec = json.loads((GOLDEN / f"{case}.json").read_text())
     expected = dict(np.load(GOLDEN / f"{case}.npz"))
