@@ -19,6 +19,8 @@ TCS_MEMBRANES = ("persist", "reset")
 TCS_RESELECTIONS = ("action", "member")
 SNN_INPUTS = ("neurons", "current")
 SNN_KERNELS = ("auto", "native", "xla")
+EXPLORE_SELECTIONS = ("roulette", "uniform")
+GA_CLOCKS = ("all", "explore")
 
 
 def _check_range(name: str, value, lo, hi, lo_open=False, hi_open=False) -> None:
@@ -121,6 +123,15 @@ class XCSFConfig:
     # Connection selection (SPEC 3.5 [A]): "per_link" flips each live legal link with probability
     # tau; "per_network" flips one uniformly chosen live legal link with probability tau.
     connection_selection: str = "per_link"
+    # Explore action selection of the multistep loop (SPEC 1.6 [A]): "roulette" on max(PA, 0)
+    # over the actions with advocates in [M]; "uniform" picks uniformly among those actions
+    # (every action once covering has filled [M]): Butz & Wilson's and xcsf's pa_rand_action,
+    # the paper's "random during an explore trial" of traditional XCSF. TCS keeps its roulette.
+    explore_selection: str = "roulette"
+    # The GA clock t (SPEC 1.12 [A]): "all" ticks on every set update, exploit trials' included;
+    # "explore" only on explore trials' updates, as xcsf, whose clock is the count of its EA
+    # calls (one per explore update).
+    ga_clock: str = "all"
     # Covering (SPEC 1.3)
     cover_batch: int = 256
     cover_max_tries: int = 1_000_000
@@ -184,6 +195,8 @@ class XCSFConfig:
         _check_choice("mutation_scale", self.mutation_scale, MUTATION_SCALES)
         _check_choice("merge_on", self.merge_on, MERGE_ON)
         _check_choice("connection_selection", self.connection_selection, CONNECTION_SELECTION)
+        _check_choice("explore_selection", self.explore_selection, EXPLORE_SELECTIONS)
+        _check_choice("ga_clock", self.ga_clock, GA_CLOCKS)
         _check_int("cover_batch", self.cover_batch, 1, 1 << 16)
         _check_int("cover_max_tries", self.cover_max_tries, 1)
         _check_range("phi", self.phi, 0.0, math.inf)

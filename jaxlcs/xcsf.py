@@ -234,13 +234,18 @@ def prediction_array(
 
 
 def choose_action(
-    key: jax.Array, pa: jax.Array, present: jax.Array, explore: jax.Array
+    key: jax.Array,
+    pa: jax.Array,
+    present: jax.Array,
+    explore: jax.Array,
+    selection: str = "roulette",
 ) -> jax.Array:
-    """Explore: roulette on max(PA, 0), uniform if all are 0 (SPEC 1.6 [A]). Exploit: argmax PA
-    with random tie-breaking. Only actions with advocates are eligible."""
+    """Explore: roulette on max(PA, 0), uniform if all are 0 (SPEC 1.6 [A]); with `selection`
+    "uniform" (config.explore_selection), uniform. Exploit: argmax PA with random tie-breaking.
+    Only actions with advocates are eligible."""
     k_roulette, k_tie = jax.random.split(key)
     w = jnp.where(present, jnp.maximum(pa, 0.0), 0.0)
-    w = jnp.where(jnp.sum(w) > 0, w, present.astype(w.dtype))
+    w = jnp.where((jnp.sum(w) > 0) & (selection == "roulette"), w, present.astype(w.dtype))
     roulette = jax.random.categorical(k_roulette, jnp.log(w))
     best = jnp.max(jnp.where(present, pa, -jnp.inf))
     ties = present & (pa == best)
@@ -814,12 +819,14 @@ class Kernels:
         return jax.tree.map(lambda a, b: b if a is b else jnp.where(done, a, b), fresh, s)
 
     def _reinforce(self, pop, in_set, x, payoff, do, t, explore, key):
-        """Update a set if `do`, tick the GA clock and decide the GA (explore only, SPEC 1.12,
-        1.18). Returns (pop, t, ga, draw): draw = (key, fitness, in_set), what `parents_of` picks
-        the parents from."""
+        """Update a set if `do`, tick the GA clock (on explore updates only under
+        config.ga_clock "explore") and decide the GA (explore only, SPEC 1.12, 1.18). Returns
+        (pop, t, ga, draw): draw = (key, fitness, in_set), what `parents_of` picks the parents
+        from."""
         cfg = self.config
         pop = update_set_if(do, pop, in_set, x, payoff, cfg)
-        t = t + do.astype(t.dtype)
+        tick = do if cfg.ga_clock == "all" else do & explore
+        t = t + tick.astype(t.dtype)
         ga = do & explore & ga_due(pop, in_set, t, cfg.theta_ga)
         pop = pop.replace(ts=jnp.where(in_set & ga, t, pop.ts))
         return pop, t, ga, (key, pop.fitness, in_set)
@@ -862,7 +869,7 @@ class Kernels:
         pa, present = prediction_array(p, pop.fitness, match, act, self.n_actions)
         explore = s.mode == EXPLORE
         learn = s.mode != PROBE
-        action = choose_action(k_act, pa, present, explore)
+        action = choose_action(k_act, pa, present, explore, cfg.explore_selection)
         aset = match & (act == action)
 
         # [A]-1 gets r-1 + gamma max PA (SPEC 1.8 step 2); probes never learn (SPEC 1.1).
