@@ -43,9 +43,11 @@ def test_report_tables_figures_skips_and_failures(tmp_path, tiny_list, capsys):
     args = f"--quick --grid 0.05 --trials 20 --seeds 2 --out {out}/grid_qlearning --no-progress"
     assert f"`python -m experiments.grid_qlearning {args}`" in report
     assert "| stability |" in report and "82.6" in report  # ours beside the paper's
-    png = out / "figures" / "grid_qlearning-step0.05-alpha0.2-eps0.1.png"
+    # The default configuration's name (experiments.grid_qlearning.config_name).
+    name = "grid_qlearning-step0.05-uniform-alpha0.1-first-frozen-unjittered-cap100000-probecap200"
+    png = out / "figures" / f"{name}.png"
     assert png.stat().st_size > 0
-    assert "](figures/grid_qlearning-step0.05-alpha0.2-eps0.1.png)" in report
+    assert f"](figures/{name}.png)" in report
     assert "**skipped**" in report and "**failed**: RuntimeError: boom" in report
 
     reproduce.main(["--quick", "--out", str(out), "--no-progress", "--only", "grid_qlearning"])

@@ -108,7 +108,8 @@ def write_qlearning_format(folder: Path) -> None:
             stabilised=np.array([True, False]),
         )
         cfg = qlearning.QLearningConfig()
-        name = grid_qlearning.config_name(step, cfg)
+        _, params = envs.make(grid_qlearning.GRIDS[step])
+        name = grid_qlearning.config_name(step, cfg, params)
         grid_qlearning.save_curves(folder / f"{name}_curves.npz", res)
         summary["configs"][name] = {
             "step": step,
