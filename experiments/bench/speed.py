@@ -218,11 +218,13 @@ def write_doc(result: dict) -> None:
         [
             BEGIN,
             f"Machine: {m.get('cpu', '?')}, {m.get('cores', '?')} cores; "
-            f"load average at the start {result['load_average'][0]:.1f}; "
+            f"1-minute load average at the end {result['load_average'][0]:.1f}; "
             f"{result['date']}; baseline engine {result['baseline']}.",
             f"Command: `{result['command']}`",
             "",
+            "```",
             table(result),
+            "```",
             END,
         ]
     )
@@ -244,7 +246,14 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--warmup", type=int, default=300, help="steps before timing")
     ap.add_argument("--no-xcsf", action="store_true", help="leave out the xcsf reference")
     ap.add_argument("--write-doc", action="store_true", help="rewrite docs/benchmarks.md's table")
+    ap.add_argument("--from-json", type=Path, help="print (and --write-doc) a saved result")
     args = ap.parse_args(argv)
+    if args.from_json is not None:
+        result = json.loads(args.from_json.read_text())
+        print(table(result))
+        if args.write_doc:
+            write_doc(result)
+        return result
     for flag in ("seconds", "blocks", "rounds"):
         if getattr(args, flag) <= 0:
             raise ValueError(f"--{flag} must be > 0, got {getattr(args, flag)!r}")
