@@ -296,32 +296,6 @@ def update_set(
     )
 
 
-UPDATED = ("exp", "pred_w", "error", "as_size", "fitness")  # the fields `update_set` changes
-
-
-def update_set_if(
-    do: jax.Array,
-    pop: Population,
-    in_set: jax.Array,
-    x: jax.Array,
-    payoff: jax.Array,
-    config: XCSFConfig,
-) -> Population:
-    """`update_set(pop, in_set & do, ...)`, which changes nothing where `do` is False, run only
-    where `do`: a loop of at most one round (under `vmap` over seeds: when some seed's `do`)
-    that carries only the fields the update changes."""
-
-    def cond(carry):
-        return (carry[0] == 0) & do
-
-    def body(carry):
-        new = update_set(pop.replace(**carry[1]), in_set, x, payoff, config)
-        return jnp.int32(1), {k: getattr(new, k) for k in UPDATED}
-
-    init = (jnp.int32(0), {k: getattr(pop, k) for k in UPDATED})
-    return pop.replace(**jax.lax.while_loop(cond, body, init)[1])
-
-
 def ga_due(pop: Population, in_set: jax.Array, t: jax.Array, theta_ga: float) -> jax.Array:
     """SPEC 1.12: t - (numerosity-weighted mean ts of the set) > theta_GA, for a non-empty set."""
     num = jnp.where(in_set, pop.num, 0).astype(pop.ts.dtype)
@@ -824,7 +798,7 @@ class Kernels:
         (pop, t, ga, draw): draw = (key, fitness, in_set), what `parents_of` picks the parents
         from."""
         cfg = self.config
-        pop = update_set_if(do, pop, in_set, x, payoff, cfg)
+        pop = update_set(pop, in_set & do, x, payoff, cfg)
         tick = do if cfg.ga_clock == "all" else do & explore
         t = t + tick.astype(t.dtype)
         ga = do & explore & ga_due(pop, in_set, t, cfg.theta_ga)
