@@ -48,8 +48,8 @@ class PatternSet:
     """The reachable trains of one input neuron and the pattern layout (host side, static).
 
     codes: [K] the trains as integers (bit k: a spike at sub-step k), sorted; reps: [K] float32 a
-    representative input of each; lookup: [2^window] int32, the position of a train in `codes`
-    or -1; n_inputs: I. A pattern is sum_i K^i * position(train of input i), P = K^I in all.
+    representative input of each; n_inputs: I; then the LIF constants and window they hold for.
+    A pattern is sum_i K^i * position(train of input i) in `codes`, P = K^I in all.
     """
 
     codes: tuple[int, ...]
@@ -71,6 +71,7 @@ class PatternSet:
         return self.n_codes**self.n_inputs
 
     def lookup(self) -> np.ndarray:
+        """[2^window] int32: the position of every train in `codes`, -1 for one not there."""
         table = np.full(1 << self.window, -1, np.int32)
         table[list(self.codes)] = np.arange(self.n_codes, dtype=np.int32)
         return table

@@ -189,7 +189,6 @@ def cache_shapes(config: XCSFConfig, n_inputs: int) -> dict | None:
 def empty(config: XCSFConfig, n_inputs: int, n_actions: int) -> Population:
     """An all-empty population of capacity `capacity_for(config, n_actions)` (device side), with
     an all-zero evaluation cache where the config has one (`cache_shapes`)."""
-
     c = capacity_for(config, n_actions)
     h = config.max_hidden
     t, s = h + N_OUTPUTS, n_inputs + h

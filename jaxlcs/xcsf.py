@@ -146,12 +146,8 @@ def write_cache(
     same order: a later write to a slot wins); None stays None."""
     if cache is None:
         return None
-    rows = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
-    new = cache_rows(rows, config, n_inputs)
-    for q in range(slots.shape[0]):
-        at = slots[q] if seed is None else (seed, slots[q])
-        cache = {k: v.at[at].set(new[k][q], mode="drop") for k, v in cache.items()}
-    return cache
+    new = cache_rows(_offspring_rows(net_rows), config, n_inputs)
+    return _write_rows(cache, slots, new, seed)
 
 
 # The members of a TCS set in control are evaluated this many at a time, gathered from the
@@ -907,10 +903,8 @@ class Kernels:
             return tcs.resolve(key, aset, match, weight, s.t_i, cfg.timeout, force=s.end_set)
 
         if cfg.net != "snn":
-            if pop.cache is not None:  # the MLP's cached weights (stateless: no membranes)
-                high, mem_new = mlp.evaluate_cached(pop.cache, pop.net, x), mem0
-            else:
-                high, mem_new = networks.evaluate(cfg.net, pop.net, x, mem0, cfg)
+            # Stateless: no membranes to carry, so the non-TCS evaluation serves.
+            high, mem_new = population_high(pop, x, cfg), mem0
             res = resolve(high)
             evaluated = ~s.chain | res.drop | aset  # [M] forms (everyone), else [A]'s members
             mem = jax.tree.map(lambda n, o: jnp.where(_rows(evaluated, n), n, o), mem_new, s.mem)
@@ -1058,11 +1052,21 @@ def write_networks(
     q = 2e + j) written to slot slots[q], q in order (a later write to a slot wins); a slot >=
     capacity writes nothing. With `seed`, `net` has a leading seed axis and the rows go to that
     seed's slots, in place (`Run._insert_at`)."""
-    rows = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
+    return _write_rows(net, slots, _offspring_rows(net_rows), seed)
+
+
+def _offspring_rows(net_rows: Networks) -> Networks:
+    """Offspring networks [E, 2, ...] as one row per offspring [2E, ...], q = 2e + j."""
+    return jax.tree.map(lambda a: a.reshape((-1,) + a.shape[2:]), net_rows)
+
+
+def _write_rows(tree, slots: jax.Array, rows, seed: jax.Array | None = None):
+    """`tree` (leaves [C, ...], or [S, C, ...] with `seed`) with row q of `rows` written to slot
+    slots[q], q in order (a later write to a slot wins); a slot >= capacity writes nothing."""
     for q in range(slots.shape[0]):
         at = slots[q] if seed is None else (seed, slots[q])
-        net = jax.tree.map(lambda a, r, q=q, at=at: a.at[at].set(r[q], mode="drop"), net, rows)
-    return net
+        tree = jax.tree.map(lambda a, r, q=q, at=at: a.at[at].set(r[q], mode="drop"), tree, rows)
+    return tree
 
 
 def insert_offspring_rows(
