@@ -58,6 +58,21 @@ def make(name: str) -> tuple[Environment, Any]:
     return env, env.default_params
 
 
+_SHARED: dict = {}
+
+
+def shared(name: str) -> Environment:
+    """Host side: one env object per registered name and factory, built on first use and reused
+    (learners cache their compiled kernels by env object, so runs on a name share them). A
+    factory replaced in `REGISTRY` gives a new object, so its runs compile afresh."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown environment {name!r}; known: {', '.join(known())}")
+    key = (name, REGISTRY[name])
+    if key not in _SHARED:
+        _SHARED[key] = REGISTRY[name]()
+    return _SHARED[key]
+
+
 __all__ = [
     "REGISTRY",
     "Environment",
@@ -69,5 +84,6 @@ __all__ = [
     "MountainCarState",
     "known",
     "make",
+    "shared",
     "optimal_steps",
 ]

@@ -7,6 +7,22 @@ states and params) handle directly. Unlike gymnax, `step` never auto-resets: the
 trial loop (SPEC 1) and decides what happens after `done`.
 
 Device side: `reset`, `step` and everything they call. Host side: `validate_params`, `check_param`.
+
+What a learner needs of an env is `reset`, `step`, `num_actions` (at most 4) and `obs_size`. The
+paper's tasks add facts a learner uses where an env offers them, each an optional protocol that
+the learner looks for by attribute, never by the env's name:
+
+- `action_decoding`: a tuple of 4 action indices, one per network output code (H,H), (H,L),
+  (L,H), (L,L) (SPEC 2.6); without it, code c means action `c % num_actions` (`action_decoding`
+  below);
+- `reset_probe(key, params) -> (obs, state)`: the start of a probe trial (SPEC 1.1); without it
+  a run has no probes;
+- `trial_optimum(state, params) -> int32 []`: the fewest moves to the goal from a trial's start
+  state (the optimal-steps curves and the exact probe rule, SPEC 5.2);
+- `probe_optimum(params) -> int` (host side): the fewest moves from the unjittered probe start
+  (the default probe rule's bound, `jaxlcs.metrics`);
+- `info["bump"]` (bool []): the step ended the action set in control (TCS, SPEC 5.5; Khepera's
+  bumpers).
 """
 
 from __future__ import annotations
@@ -107,6 +123,26 @@ class Environment(ABC, Generic[StateT, ParamsT]):
     @abstractmethod
     def obs_size(self) -> int:
         """Length of the observation vector."""
+
+
+def action_decoding(env) -> tuple[int, ...]:
+    """Host side: the env action of each network output code (H,H), (H,L), (L,H), (L,L): the
+    env's `action_decoding` where it has one, else code c -> action c % num_actions."""
+    n = int(env.num_actions)
+    if not 1 <= n <= 4:
+        raise ValueError(
+            f"{type(env).__name__} has {n} actions; a classifier's two action outputs encode at "
+            "most 4 (SPEC 2.6)"
+        )
+    table = getattr(env, "action_decoding", None)
+    if table is None:
+        return tuple(c % n for c in range(4))
+    table = tuple(int(a) for a in table)
+    if len(table) != 4 or not all(0 <= a < n for a in table):
+        raise ValueError(
+            f"{type(env).__name__}.action_decoding must be 4 actions in [0, {n}), got {table}"
+        )
+    return table
 
 
 def concrete(value: Any) -> np.ndarray | None:

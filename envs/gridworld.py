@@ -93,6 +93,9 @@ class GridWorld(Environment[GridState, GridParams]):
     def __init__(self, default_params: GridParams | None = None) -> None:
         super().__init__(GridParams() if default_params is None else default_params)
 
+    # SPEC 2.6: network output codes (H,H), (H,L), (L,H), (L,L) -> N, E, S, W
+    action_decoding = (0, 1, 2, 3)
+
     @property
     def num_actions(self) -> int:
         return 4
@@ -144,8 +147,17 @@ class GridWorld(Environment[GridState, GridParams]):
         return perceive(key_obs, position, params), self.state_at(position)
 
     def optimal_steps(self, true_position: jax.Array, params: GridParams) -> jax.Array:
-        """The module's `optimal_steps` as a method, so learners find it on the env (SPEC 5.2)."""
+        """The module's `optimal_steps` as a method (SPEC 5.2)."""
         return optimal_steps(true_position, params)
+
+    def trial_optimum(self, state: GridState, params: GridParams) -> jax.Array:
+        """The optional `envs.base` protocol: the fewest moves to the goal from a trial's start."""
+        return optimal_steps(state.pos, params)
+
+    def probe_optimum(self, params: GridParams) -> int:
+        """The optional `envs.base` protocol (host side): n* of the unjittered probe start
+        (`PROBE_START`): 29 at step 0.05, 281 at 0.005."""
+        return int(optimal_steps(jnp.asarray(PROBE_START, jnp.float32), params))
 
     def step_env(
         self, key: jax.Array, state: GridState, action: jax.Array, params: GridParams

@@ -129,6 +129,9 @@ class MountainCar(Environment[MountainCarState, MountainCarParams]):
     def __init__(self, default_params: MountainCarParams | None = None) -> None:
         super().__init__(MountainCarParams() if default_params is None else default_params)
 
+    # SPEC 2.6: output codes (H,H), (H,L), (L,H), (L,L) -> +1 (action 2), 0, 0, -1 (action 0)
+    action_decoding = (2, 1, 1, 0)
+
     @property
     def num_actions(self) -> int:
         return 3

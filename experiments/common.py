@@ -7,7 +7,6 @@ import dataclasses
 import importlib.metadata
 import json
 import os
-import pickle
 import platform
 import sys
 from collections.abc import Sequence
@@ -15,6 +14,8 @@ from pathlib import Path
 
 import jax
 import numpy as np
+
+from jaxlcs.runner import read_checkpoint  # noqa: F401 - re-exported for the scripts
 
 VERSIONED = ("jaxlib", "numpy", "flax", "mujoco", "mujoco-mjx")
 
@@ -101,19 +102,6 @@ def require_at_least(name: str, value: int, lo: int) -> None:
 def read_json(path: str | os.PathLike) -> dict:
     path = Path(path)
     return json.loads(path.read_text()) if path.exists() else {}
-
-
-def read_checkpoint(path: str | os.PathLike) -> dict:
-    """The dict a `jaxlcs.runner.Run` checkpoint holds (`Run.save`), read without rebuilding the
-    run; a `ValueError` for a missing file or one that is not such a checkpoint."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"checkpoint {path} does not exist")
-    with open(path, "rb") as f:
-        blob = pickle.load(f)
-    if not isinstance(blob, dict) or not {"curves", "seeds", "config"} <= set(blob):
-        raise ValueError(f"{path} is not a jaxlcs.runner.Run checkpoint")
-    return blob
 
 
 def config_name(folder: Path, name: str, names: Sequence[str]) -> str:

@@ -30,6 +30,7 @@ from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, FancyArrowPatch, Patch
 
+import envs
 from jaxlcs import metrics, snn, tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import DONT_MATCH, N_OUTPUTS, Population
@@ -566,7 +567,7 @@ def find_population(exp: Experiment, config: str, checkpoint=None, seed_index: i
 
 
 def _n_actions(env_name: str) -> int:
-    return len(ACTION_NAMES.get(env_name, ())) or int(max(xcsf.DECODE_TABLES[env_name])) + 1
+    return len(ACTION_NAMES.get(env_name, ())) or int(envs.shared(env_name).num_actions)
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2))

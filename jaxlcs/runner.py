@@ -31,7 +31,6 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import envs
-from envs.gridworld import PROBE_START
 from jaxlcs import ga, metrics, tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import empty, population_stats, weights_hash
@@ -105,9 +104,45 @@ def probe_optimal(config: XCSFConfig, goal: bool, steps: int, opt: int, formatio
 
 
 def unjittered_probe_optimum(env, params) -> int:
-    """n* from the unjittered probe start (`envs.gridworld.PROBE_START`), from the env's params
-    (29 at step 0.05, 281 at 0.005): the bound of the "unjittered" probe rule (`metrics`)."""
-    return int(env.optimal_steps(jnp.asarray(PROBE_START, jnp.float32), params))
+    """n* from the unjittered probe start, the env's `probe_optimum(params)` (the grid's: 29 at
+    step 0.05, 281 at 0.005): the bound of the "unjittered" probe rule (`metrics`)."""
+    return int(env.probe_optimum(params))
+
+
+def resolve_env(env, env_params=None) -> tuple[str, object, object]:
+    """Host side: `(label, env, params)` for what `Run` and `jaxlcs.train` accept as an env: a
+    registered name (`envs.known()`), an env object of the `envs.base` contract, or a gymnax
+    environment (wrapped by `envs.gymnax_env.wrap`). `env_params` default to the env's own; they
+    are validated."""
+    if isinstance(env, str):
+        obj, label = envs.shared(env), env
+    elif _is_gymnax(env):
+        from envs.gymnax_env import wrap
+
+        obj, label = wrap(env), type(env).__name__
+        if env_params is not None and not isinstance(env_params, type(obj.default_params)):
+            env_params = obj.default_params.replace(inner=env_params)
+    elif all(hasattr(env, a) for a in ("reset", "step", "num_actions", "obs_size")):
+        obj, label = env, getattr(env, "name", type(env).__name__)
+    else:
+        raise ValueError(
+            f"env must be a registered name ({', '.join(envs.known())}), an environment with "
+            f"reset, step, num_actions and obs_size (envs.base.Environment), or a gymnax "
+            f"environment; got {type(env).__name__}"
+        )
+    params = obj.default_params if env_params is None else env_params
+    if hasattr(obj, "validate_params"):
+        obj.validate_params(params)
+    if hasattr(obj, "reset_probe") and not hasattr(obj, "probe_optimum"):
+        raise ValueError(
+            f"{label} has reset_probe but no probe_optimum(params), the probes' optimum from "
+            "their unjittered start (envs.base): add it, or drop reset_probe"
+        )
+    return label, obj, params
+
+
+def _is_gymnax(env) -> bool:
+    return hasattr(env, "observation_space") and not hasattr(env, "obs_size")
 
 
 def probe_rules(curves: dict, config: XCSFConfig, n_star: int, cap: int) -> dict[str, np.ndarray]:
@@ -172,14 +207,14 @@ class _Compiled:
 _COMPILED: dict = {}
 
 
-def _compiled(
-    env_name: str, config: XCSFConfig, probes: bool, params, n_devices: int = 1
-) -> _Compiled:
+def _compiled(env, config: XCSFConfig, probes: bool, params, n_devices: int = 1) -> _Compiled:
     """The jitted, seed-vmapped functions of one experiment, shared by every `Run` of it (so tests
-    and resumed runs compile once per process)."""
-    cache_key = (env_name, config, probes, repr(params), n_devices)
+    and resumed runs compile once per process). Keyed by the env object itself (its identity:
+    `envs.shared` gives one object per registered name), never by a name, so a redefined env
+    compiles afresh."""
+    cache_key = (env, config, probes, repr(params), n_devices)
     if cache_key not in _COMPILED:
-        _COMPILED[cache_key] = _build(env_name, config, probes, params, n_devices)
+        _COMPILED[cache_key] = _build(env, config, probes, params, n_devices)
     return _COMPILED[cache_key]
 
 
@@ -220,11 +255,8 @@ def _per_seed(n_devices: int):
     return wrap
 
 
-def _build(
-    env_name: str, config: XCSFConfig, probes: bool, params, n_devices: int = 1
-) -> _Compiled:
-    env, _ = envs.make(env_name)
-    k = xcsf.Kernels(env, params, env_name, config, probes)
+def _build(env, config: XCSFConfig, probes: bool, params, n_devices: int = 1) -> _Compiled:
+    k = xcsf.Kernels(env, params, config, probes)
 
     def init_one(key):
         return k.init(key, empty(config, k.n_inputs, k.n_actions))
@@ -383,6 +415,53 @@ def _check_replay_env(saved: str, env_name: str, params) -> None:
         )
 
 
+# What a checkpoint's unpickler may build: numpy/jax/flax objects, jaxlcs's and envs' dataclasses
+# and a few builtin containers; anything else (os.system, say) is refused.
+_SAFE_MODULES = ("numpy", "jax", "jaxlib", "flax", "jaxlcs", "envs", "collections", "ml_dtypes")
+_SAFE_BUILTINS = frozenset(
+    "bool int float complex str bytes bytearray tuple list dict set frozenset slice range".split()
+)
+
+
+class _SafeUnpickler(pickle.Unpickler):
+    def __init__(self, f, allow: tuple[str, ...] = ()):
+        super().__init__(f)
+        self.allow = _SAFE_MODULES + tuple(allow)
+
+    def find_class(self, module: str, name: str):
+        root = module.split(".")[0]
+        ok = (
+            root in self.allow
+            or module in self.allow
+            or (module == "builtins" and name in _SAFE_BUILTINS)
+            or (module, name) in {("copyreg", "_reconstructor"), ("_codecs", "encode")}
+        )
+        if not ok:
+            raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
+        return super().find_class(module, name)
+
+
+def read_checkpoint(path: str | os.PathLike, allow: Sequence[str] = ()) -> dict:
+    """The dict a `Run` checkpoint holds (`Run.save`), read without rebuilding the run. A missing
+    file, one that is not such a checkpoint, a corrupt one, or one holding objects from modules
+    other than numpy/jax/flax/jaxlcs/envs (and `allow`) raise ValueError naming the file."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise ValueError(f"checkpoint {path} does not exist")
+    try:
+        with open(path, "rb") as f:
+            blob = _SafeUnpickler(f, tuple(allow)).load()
+    except (pickle.UnpicklingError, EOFError, AttributeError, ImportError, IndexError,
+            TypeError, ValueError, MemoryError) as e:  # fmt: skip
+        raise ValueError(
+            f"cannot read checkpoint {path}: it is corrupt, truncated or not a jaxlcs Run "
+            f"checkpoint ({type(e).__name__}: {e}); rerun the experiment or restore the file"
+        ) from None
+    if not isinstance(blob, dict) or not {"curves", "seeds", "config"} <= set(blob):
+        raise ValueError(f"{path} is not a jaxlcs.runner.Run checkpoint")
+    return blob
+
+
 class Run:
     """S seeds of one experiment (an environment and an `XCSFConfig`) run together.
 
@@ -395,11 +474,15 @@ class Run:
     With several devices (on CPU: `JAX_NUM_CPU_DEVICES=2` in the environment, one per core), the
     seeds are split over them (`devices`: how many; default the most that divides S), each
     running its share of the kernels; a seed's results do not depend on the split.
+
+    `env_name` is a registered name (`envs.known()`), an env object of the `envs.base` contract or
+    a gymnax environment (`resolve_env`); `env_params` default to the env's own. Runs on the same
+    env object and config share their compiled kernels.
     """
 
     def __init__(
         self,
-        env_name: str,
+        env_name,
         config: XCSFConfig,
         seeds: Sequence[int],
         n_trials: int,
@@ -418,18 +501,19 @@ class Run:
             raise ValueError(f"n_trials must be an integer >= 2, got {n_trials!r}")
         if not isinstance(record_every, int) or record_every < 1:
             raise ValueError(f"record_every must be an integer >= 1, got {record_every!r}")
-        env, default_params = envs.make(env_name)
-        params = default_params if env_params is None else env_params
-        env.validate_params(params)
-        self.env_name = env_name
+        label, env, params = resolve_env(env_name, env_params)
+        self.env = env
+        # a registered name, or the label of an env object (its `name`, else its class's)
+        self.env_name = label
+        self.registered = isinstance(env_name, str)
         self.env_params = params
-        self.trained_on = env_name  # `load` sets the saved env where env_name replaces it
+        self.trained_on = label  # `load` sets the saved env where env_name replaces it
         self.config = config
         self.seeds = [int(s) for s in seeds]
         self.n_trials = n_trials
         self.record_every = record_every
         self.devices = device_count(len(seeds), devices)
-        fns = _compiled(env_name, config, probes, params, self.devices)
+        fns = _compiled(env, config, probes, params, self.devices)
         self.kernels = fns.kernels
         self._init, self._advance, self._gather, self._insert, self._stats = (
             fns.init,
@@ -850,6 +934,7 @@ class Run:
         blob = {
             "version": CHECKPOINT_VERSION,
             "env": self.env_name,
+            "registered": self.registered,
             "config": self.config,
             "seeds": self.seeds,
             "n_trials": self.n_trials,
@@ -878,6 +963,7 @@ class Run:
         path: str | os.PathLike,
         config_changes: dict | None = None,
         env_name: str | None = None,
+        env=None,
     ) -> Run:
         """Rebuild a run saved by `save`; continuing it gives the uninterrupted run's results.
 
@@ -888,12 +974,26 @@ class Run:
         for "khepera", whose state also tracks the bumpers); trials start afresh there, so it can
         only replay (`play`, `play_trial`, `play_steps`; `advance` and `save` refuse;
         `trained_on` keeps the saved env's name). Continuing a run with config_changes is no
-        longer the saved run's continuation."""
-        with open(path, "rb") as f:
-            blob = pickle.load(f)
+        longer the saved run's continuation.
+
+        A run on an env object (not a registered name) is loaded with `env`, the same object or
+        an equivalent one. A file that is not a checkpoint, or a corrupt one, raises ValueError;
+        the unpickler only builds numpy, jax, flax and jaxlcs/envs objects."""
+        allow = () if env is None else (type(env).__module__, type(env.default_params).__module__)
+        blob = read_checkpoint(path, allow)
         if blob.get("version") != CHECKPOINT_VERSION:
-            raise ValueError(f"checkpoint {path} has version {blob.get('version')!r}")
+            raise ValueError(
+                f"checkpoint {path} has version {blob.get('version')!r}, this jaxlcs reads "
+                f"{CHECKPOINT_VERSION}: rerun the experiment"
+            )
         trained_on = blob["env"]
+        if env is not None:
+            blob["env"] = env
+        elif not blob.get("registered", True):
+            raise ValueError(
+                f"checkpoint {path} is of a run on an env object ({trained_on!r}), not a "
+                "registered name: pass that env as Run.load(path, env=...)"
+            )
         if env_name is not None and env_name != trained_on:
             _check_replay_env(trained_on, env_name, blob["env_params"])
             blob["env"] = env_name

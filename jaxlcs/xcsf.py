@@ -13,6 +13,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+import envs
+from envs.base import action_decoding
 from jaxlcs import mlp, networks, patterns, tcs
 from jaxlcs.config import XCSFConfig
 from jaxlcs.numerics import tree_sum
@@ -25,24 +27,15 @@ from jaxlcs.population import (
     weights_hash,
 )
 
-# SPEC 2.6: (out1, out2) codes (H,H)=0, (H,L)=1, (L,H)=2, (L,L)=3 -> environment action index.
-DECODE_TABLES: dict[str, tuple[int, ...]] = {
-    "gridworld": (0, 1, 2, 3),  # N, E, S, W
-    "gridworld-small-step": (0, 1, 2, 3),
-    "mountain-car": (2, 1, 1, 0),  # +1 (gym 2), 0 (gym 1), 0, -1 (gym 0)
-    "khepera": (0, 1, 2, 0),  # forward, right, left, forward [A]
-}
-DECODE_TABLES["khepera-bump-inputs"] = DECODE_TABLES["khepera"]  # the same robot, 2 more inputs
-DECODE_TABLES["khepera-bump-tracked"] = DECODE_TABLES["khepera"]  # the same task
-
 EXPLORE, EXPLOIT, PROBE = 0, 1, 2
 
 
-def decode_table(env_name: str) -> jax.Array:
-    """The SPEC 2.6 decode table of an environment as an int32 array [4]."""
-    if env_name not in DECODE_TABLES:
-        raise ValueError(f"no action decoding for env {env_name!r}; known: {sorted(DECODE_TABLES)}")
-    return jnp.asarray(DECODE_TABLES[env_name], jnp.int32)
+def decode_table(env) -> jax.Array:
+    """SPEC 2.6: the env action of each (out1, out2) code (H,H)=0, (H,L)=1, (L,H)=2, (L,L)=3, as
+    an int32 array [4], from an env object (`envs.base.action_decoding`) or a registered name."""
+    if isinstance(env, str):
+        env = envs.shared(env)
+    return jnp.asarray(action_decoding(env), jnp.int32)
 
 
 # --------------------------------------------------------------------------------------------
@@ -664,12 +657,12 @@ class Kernels:
     loop (SPEC 1.8) and the TCS loop (SPEC §4); everything else is shared.
     """
 
-    def __init__(self, env, env_params, env_name: str, config: XCSFConfig, probes: bool):
+    def __init__(self, env, env_params, config: XCSFConfig, probes: bool):
         self.env = env
         self.env_params = env_params
         self.config = config
         self.probes = probes and hasattr(env, "reset_probe")
-        self.table = decode_table(env_name)
+        self.table = decode_table(env)
         self.n_actions = env.num_actions
         self.n_inputs = env.obs_size
 
@@ -685,8 +678,8 @@ class Kernels:
             is_probe = mode == PROBE
             obs = jnp.where(is_probe, p_obs, obs)
             state = jax.tree.map(lambda a, b: jnp.where(is_probe, a, b), p_state, state)
-        if hasattr(self.env, "optimal_steps"):
-            opt = self.env.optimal_steps(state.pos, self.env_params).astype(jnp.int32)
+        if hasattr(self.env, "trial_optimum"):
+            opt = jnp.asarray(self.env.trial_optimum(state, self.env_params), jnp.int32)
         else:
             opt = jnp.asarray(-1, jnp.int32)
         return obs, state, opt

@@ -213,6 +213,9 @@ class KheperaEnv(Environment[KheperaState, KheperaParams]):
         mujoco.mj_forward(self.mj_model, data)
         self._template = mjx.put_data(self.mj_model, data)
 
+    # SPEC 2.6: output codes (H,H), (H,L), (L,H), (L,L) -> forward, right, left, forward [A]
+    action_decoding = (0, 1, 2, 0)
+
     @property
     def num_actions(self) -> int:
         return 3

@@ -225,7 +225,7 @@ def test_tcs_leavers_are_split_and_the_reselection_is_recorded():
     stay = jnp.zeros(pop.capacity, bool).at[jnp.array([0, 3])].set(True)
     leave = {"member_steps": 0, "no_match": 0, "action": 0, "choices": []}
     env, _ = envs.make("gridworld")
-    kernels = xcsf.Kernels(env, GridParams(), "gridworld", config, probes=False)
+    kernels = xcsf.Kernels(env, GridParams(), config, probes=False)
     sums = jax.jit(functools.partial(inspect_population._leaver_sums, kernels))(
         members, pop, jnp.array([0.3, 0.6]), None, stay, jnp.int32(0)
     )

@@ -201,7 +201,7 @@ def _set_row(pop, i, action, *, no_match_above=None, n_above=None, pred=0.0, fit
 def _kernels(cfg):
     """Kernels and their jitted step per config, shared by the tests (one compile each)."""
     env, _ = envs.make("gridworld")
-    k = xcsf.Kernels(env, GridParams(noise=0.0), "gridworld", cfg, probes=False)
+    k = xcsf.Kernels(env, GridParams(noise=0.0), cfg, probes=False)
     return k, jax.jit(k.step)
 
 
@@ -351,7 +351,7 @@ def test_membranes_persist_for_members_only_and_reset_at_trial_start(membranes):
         net="snn", N=60, tcs=True, max_hidden=3, initial_hidden=2, tcs_membranes=membranes
     )
     env, _ = envs.make("gridworld")
-    k = xcsf.Kernels(env, GridParams(max_steps=25), "gridworld", cfg, probes=False)
+    k = xcsf.Kernels(env, GridParams(max_steps=25), cfg, probes=False)
     nets, rates = random_networks(jax.random.PRNGKey(3), 40, cfg, 2)
     pop = empty(cfg, 2, 4)
     n = 40
@@ -396,7 +396,7 @@ def test_membranes_persist_for_members_only_and_reset_at_trial_start(membranes):
 def test_non_tcs_config_leaves_tcs_fields_idle():
     cfg = XCSFConfig(net="snn", N=30)
     env, params = envs.make("gridworld")
-    k = xcsf.Kernels(env, params, "gridworld", cfg, probes=True)
+    k = xcsf.Kernels(env, params, cfg, probes=True)
     s = k.init(KEY, empty(cfg, 2, 4))
     assert s.mem is None
     s, out = jax.jit(k.step)(s)

@@ -60,7 +60,7 @@ def test_config_validates_the_readings():
 def test_ga_clock_ticks_on_exploit_updates_only_under_all(clock):
     cfg = XCSFConfig(net="mlp", N=10, max_hidden=4, ga_clock=clock)
     env, params = envs.make("gridworld")
-    k = xcsf.Kernels(env, params, "gridworld", cfg, probes=False)
+    k = xcsf.Kernels(env, params, cfg, probes=False)
     pop = empty(cfg, 2, 4)
     net, rates = random_networks(jax.random.PRNGKey(0), 3, cfg, 2)
     put = lambda a, r: a.at[:3].set(r)  # noqa: E731
