@@ -202,7 +202,7 @@ def outputs(nb, kind: str) -> list:
 
 def test_notebooks_are_saved_without_outputs():
     names = {p.stem for p in NOTEBOOKS.glob("*.ipynb")}
-    assert names == {*FAMILIES, "grid_qlearning"}
+    assert names == {*FAMILIES, "grid_qlearning", "quickstart"}
     for name in names:
         nb = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
         nbformat.validate(nb)
@@ -248,6 +248,21 @@ def test_grid_nxcsf_notebook_on_a_tiny_real_run(tmp_path):
     nb = execute("grid_nxcsf", RESULTS=str(out))
     # The four-panel figure of each net, then policy map, action set and spike raster of "snn".
     assert len(outputs(nb, "image/png")) == 5
+
+
+def test_quickstart_notebook_runs_the_readme_example(tmp_path, kernel):
+    nb = nbformat.read(NOTEBOOKS / "quickstart.ipynb", as_version=4)
+    example = nb.cells[2].source
+    literal = (
+        example.replace("N=N", "N=200")
+        .replace("seeds=SEEDS", "seeds=4")
+        .replace("trials=TRIALS", "trials=300")
+        .replace("results.save(OUT)", 'results.save("corridor.npz")')
+    )
+    assert literal in (ROOT / "README.md").read_text()  # the README shows this very code
+    nb = execute("quickstart", kernel, N=40, SEEDS=2, TRIALS=20, OUT=str(tmp_path / "c.npz"))
+    assert len(outputs(nb, "image/png")) == 1
+    assert "(2, 10)" in stream_text(nb)  # the printed [S, T] shape of the exploit curve
 
 
 def stream_text(nb) -> str:
