@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxlcs import xcsf  # module import: xcsf imports this module too
+from jaxlcs.actions import choose_action, prediction_array
 from jaxlcs.numerics import decay
 
 
@@ -111,7 +111,7 @@ def reselect(
     """The action of a continuing set whose members may now advocate different actions (SPEC 4.8).
 
     The per-action fitness-weighted predictions within `keep` choose it (roulette when exploring,
-    argmax when exploiting, as `jaxlcs.xcsf.choose_action`); the members that do not advocate it
+    argmax when exploiting, as `jaxlcs.actions.choose_action`); the members that do not advocate it
     leave the set without joining [D] (they get no update). Returns (action, new set mask).
 
     `by="member"` (config.tcs_reselection, an ablation, not the paper) explores instead by a
@@ -120,8 +120,8 @@ def reselect(
     unchanged. The paper's per-action roulette weighs an action advocated by one member as much
     as one advocated by many.
     """
-    pa, present = xcsf.prediction_array(p, fitness, keep, act, n_actions)
-    action = xcsf.choose_action(key, pa, present, explore)
+    pa, present = prediction_array(p, fitness, keep, act, n_actions)
+    action = choose_action(key, pa, present, explore)
     if by == "member":
         by_member = act[_roulette(jax.random.fold_in(key, 1), keep, fitness * p)]
         action = jnp.where(explore, by_member, action).astype(action.dtype)

@@ -146,9 +146,7 @@ def use_native(choice: str) -> bool:
 
 def lif_population(net, x, state, params):
     """`snn._evaluate_population` for one population (no seed axis) through the native kernel:
-    returns (high [C, O] bool, counts [C, O] int32, new SNNState)."""
-    from jaxlcs.snn import SNNState  # here: jaxlcs.snn imports this module
-
+    returns (high [C, O] bool, counts [C, O] int32, the new state, of `state`'s class)."""
     ensure()  # registers the kernel in this process (SNNParams built by hand skip from_config)
     n_classifiers = net.weights.shape[0]
     n_hidden = net.node_alive.shape[-1]
@@ -173,4 +171,8 @@ def lif_population(net, x, state, params):
         input_current=np.int64(params.input_current),
         threads=np.int64(params.threads),
     )
-    return counts >= params.high_spikes, counts, SNNState(membrane, spikes)
+    return (
+        counts >= params.high_spikes,
+        counts,
+        state.replace(membrane=membrane, hidden_spikes=spikes),
+    )
