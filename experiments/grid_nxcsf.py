@@ -19,6 +19,7 @@ import sys
 from experiments import driver
 from experiments.common import add_reading_options, experiment_parser, reading_variants
 from experiments.driver import per_seed_metrics, save_curves, summarise_config  # noqa: F401
+from jaxlcs import paper
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run  # noqa: F401 - tests build runs of this experiment
 
@@ -29,13 +30,7 @@ PROFILES = {
     "paper": {"N": 20000, "trials": 20000, "seeds": 10, "max_hidden": 16},
 }
 # Paper Table 1 (means of 10 runs) and its p-values for SNN vs MLP.
-PAPER = {
-    "stability": {"mlp": 11453.5, "snn": 8280.5, "p": 0.13},
-    "mutation": {"mlp": 0.45, "snn": 0.108, "p": 8.6e-10},
-    "neurons": {"mlp": 2.01, "snn": 4.623, "p": 1.5e-4},
-    "connectivity": {"mlp": 84.95, "snn": 72.33, "p": 5e-4},
-    "macroclassifiers": {"mlp": 11237.3, "snn": 3006.9, "p": 1.08e-6},
-}
+PAPER = paper.TABLE1
 NAMES = ("mlp", "snn")
 
 

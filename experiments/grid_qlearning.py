@@ -47,7 +47,7 @@ from experiments.common import (
     write_json,
     write_npz,
 )
-from jaxlcs import metrics
+from jaxlcs import metrics, paper
 from jaxlcs.baselines import qlearning
 
 GRIDS = {0.05: "gridworld", 0.005: "gridworld-small-step"}
@@ -73,10 +73,7 @@ PROFILES = {
     # allotted timeframe"); 2000 trials of up to 2000 moves each take minutes here.
     "paper": {"seeds": 10, "trials": {0.05: 2000, 0.005: 2000}},
 }
-PAPER = {
-    0.05: {"stability": 82.6, "steps": "optimal", "optimum": 18.6},
-    0.005: {"stability": None, "steps": "> 400", "optimum": 181.4},
-}
+PAPER = paper.QLEARNING
 CHUNK_TRIALS = 100  # trials per device call, i.e. per progress-bar update
 FINAL_FRACTION = 0.1  # "final" = the last 10% of exploit trials
 
@@ -176,7 +173,8 @@ def table(summary: dict) -> str:
     return format_table(header, rows)
 
 
-def main(argv: list[str] | None = None) -> dict:
+def parser() -> argparse.ArgumentParser:
+    """The command line of `main`."""
     ap = experiment_parser(__doc__, "3 seeds, short runs", "10 seeds, 2000 trials per grid")
     default = qlearning.QLearningConfig()
     ap.add_argument("--grid", choices=["0.05", "0.005", "both"], default="both")
@@ -221,7 +219,39 @@ def main(argv: list[str] | None = None) -> dict:
         help="0.05 grid: also each reading of the other flags reverted one at a time: "
         + ", ".join(REVERTS),
     )
-    args = ap.parse_args(argv)
+    return ap
+
+
+def options(args) -> dict:
+    """The learner and grid settings a parsed command line asks for: QLearningConfig fields
+    plus "max_moves" (None: the grid's `MAX_MOVES`) and "noise_model" (`make_setting`)."""
+    return {
+        "alpha": args.alpha,
+        "epsilon": args.epsilon,
+        "policy": args.policy,
+        "ties": args.ties,
+        "exploit_learns": args.exploit_learns,
+        "optimal": args.optimal,
+        "max_moves": args.max_moves,
+        "noise_model": args.noise_model,
+    }
+
+
+def make_setting(step: float, opts: dict, probe_max_moves: int | None = None):
+    """(env, params, config) of one configuration: the grid of `step` with the trial cap and
+    noise model of `opts` (`options`), the probes capped at `probe_max_moves` (None: the grid's
+    own cap), and a `QLearningConfig` of the other options."""
+    opts = dict(opts)
+    max_moves = opts.pop("max_moves") or MAX_MOVES[step]
+    noise_model = opts.pop("noise_model")
+    env, params = envs.make(GRIDS[step])
+    probe_cap = probe_max_moves or params.max_steps  # the grid's own cap
+    params = params.replace(max_steps=max_moves, noise_model=noise_model)
+    return env, params, qlearning.QLearningConfig(**opts, probe_max_steps=probe_cap)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = parser().parse_args(argv)
     require_at_least("--first-seed", args.first_seed, 0)
     for flag in ("max_moves", "probe_max_moves"):
         if getattr(args, flag) is not None:
@@ -237,16 +267,7 @@ def main(argv: list[str] | None = None) -> dict:
     summary.update(experiment="grid_qlearning", profile=name, machine=machine_info())
 
     steps = [0.05, 0.005] if args.grid == "both" else [float(args.grid)]
-    base = {
-        "alpha": args.alpha,
-        "epsilon": args.epsilon,
-        "policy": args.policy,
-        "ties": args.ties,
-        "exploit_learns": args.exploit_learns,
-        "optimal": args.optimal,
-        "max_moves": args.max_moves,
-        "noise_model": args.noise_model,
-    }
+    base = options(args)
     plan = []  # (step, settings) in run order, without repeats
     for step in steps:
         alphas = SWEEP_ALPHAS if args.sweep_alpha and step == 0.05 else (args.alpha,)
@@ -255,13 +276,7 @@ def main(argv: list[str] | None = None) -> dict:
             variants += [{**base, **change} for change in REVERTS.values()]
         plan += [(step, v) for v in variants if (step, v) not in plan]
     for step, opts in plan:
-        opts = dict(opts)
-        max_moves = opts.pop("max_moves") or MAX_MOVES[step]
-        noise_model = opts.pop("noise_model")
-        env, params = envs.make(GRIDS[step])
-        probe_cap = args.probe_max_moves or params.max_steps  # the grid's own cap
-        params = params.replace(max_steps=max_moves, noise_model=noise_model)
-        cfg = qlearning.QLearningConfig(**opts, probe_max_steps=probe_cap)
+        env, params, cfg = make_setting(step, opts, args.probe_max_moves)
         n_trials = args.trials or profile["trials"][step]
         settings = {
             "step": step,

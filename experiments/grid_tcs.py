@@ -31,19 +31,14 @@ from experiments.common import (
     experiment_parser,
     reading_variants,
 )
+from jaxlcs import paper
 from jaxlcs.config import XCSFConfig
 
 ENV = "gridworld"
 DEFAULT_TIME_BASE = XCSFConfig.tcs_time_base
 PROFILES = grid_nxcsf.PROFILES  # [P] Sect. 8.1: "All other parameters were identical to Sect. 7"
 # Paper Table 2 (means of 10 runs) and its p-values for SNN vs MLP.
-PAPER = {
-    "stability": {"mlp": 5687.5, "snn": 5637.67, "p": 0.57},
-    "mutation": {"mlp": 0.43, "snn": 0.25, "p": 1.5e-4},
-    "neurons": {"mlp": 2.09, "snn": 2.40, "p": 0.51},
-    "connectivity": {"mlp": 83.93, "snn": 86.13, "p": 0.065},
-    "macroclassifiers": {"mlp": 18148.1, "snn": 16552.25, "p": 1.5e-3},
-}
+PAPER = paper.TABLE2
 TCS = {"phi": 0.45, "rho": 0.005, "timeout": 20}
 
 

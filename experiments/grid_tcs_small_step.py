@@ -20,16 +20,11 @@ import sys
 from experiments import driver, grid_tcs
 from experiments.common import add_phi_option, experiment_parser
 from experiments.grid_tcs import TCS
+from jaxlcs import paper
 from jaxlcs.config import XCSFConfig
 
 PROFILES = grid_tcs.PROFILES  # [P] Sect. 8.2: "all other LCS parameters are identical"
-PAPER = {
-    "stability": {"step0.05": 5637.5, "step0.005": 1244.13, "p": 2.42e-6},
-    "mutation": {"step0.05": 0.25, "step0.005": 0.35, "p": 0.01},
-    "neurons": {"step0.05": 2.40, "step0.005": 2.55, "p": 0.15},
-    "connectivity": {"step0.05": 86.13, "step0.005": 85.09, "p": 0.36},
-    "macroclassifiers": {"step0.05": 16552.25, "step0.005": 18384.13, "p": 0.03},
-}
+PAPER = paper.TABLE3
 NAMES = ("step0.05", "step0.005")
 SMALL = "gridworld-small-step"
 

@@ -58,6 +58,7 @@ from experiments.common import (
     require_at_least,
     write_json,
 )
+from jaxlcs import paper
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
 
@@ -84,7 +85,7 @@ PROFILES = {  # no probe start in the arena
         "probes": False,
     },
 }
-PAPER = {"recomputed_share": {"snn": 0.68}}
+PAPER = paper.KHEPERA
 TIMEOUT = 200  # control periods of 64 ms, our reading [A] (the module docstring)
 
 

@@ -42,7 +42,7 @@ from experiments.common import (
     require_at_least,
     write_json,
 )
-from jaxlcs import xcsf
+from jaxlcs import paper, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
 
@@ -52,7 +52,7 @@ PROFILES = {
     "paper": {"N": 1000, "trials": 5000, "seeds": 10, "max_hidden": 16, "probes": False},
 }
 # Sect. 8.3 reports curves, not a table; final structure as read off its figure.
-PAPER = {"neurons": {"snn": 1.65}, "connectivity": {"snn": 84.5}}
+PAPER = paper.MOUNTAIN_CAR
 TCS = {"phi": 0.45, "rho": 0.005, "timeout": 200}
 
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import importlib
 import json
 import math
 import warnings
@@ -33,6 +32,7 @@ from matplotlib.patches import Circle, FancyArrowPatch, Patch
 import envs
 from jaxlcs import metrics, snn, tcs, xcsf
 from jaxlcs.config import XCSFConfig
+from jaxlcs.paper import NUMBERS
 from jaxlcs.population import DONT_MATCH, N_OUTPUTS, Population
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -52,28 +52,6 @@ TABLE_METRICS = (
     "macroclassifiers",
     "final_exploit_steps",
 )
-# The paper's numbers for experiment modules that do not define PAPER (yet); a module's own PAPER
-# always wins. Layout as grid_nxcsf.PAPER: metric -> {config name: value, "p": p-value}.
-PAPER_FALLBACK = {
-    "grid_tcs": {  # Table 2
-        "stability": {"mlp": 5687.5, "snn": 5637.67, "p": 0.57},
-        "mutation": {"mlp": 0.43, "snn": 0.25, "p": 1.5e-4},
-        "neurons": {"mlp": 2.09, "snn": 2.40, "p": 0.51},
-        "connectivity": {"mlp": 83.93, "snn": 86.13, "p": 0.065},
-        "macroclassifiers": {"mlp": 18148.1, "snn": 16552.25, "p": 1.5e-3},
-    },
-    "grid_tcs_small_step": {  # Table 3
-        "stability": {"step0.05": 5637.5, "step0.005": 1244.13, "p": 2.42e-6},
-        "mutation": {"step0.05": 0.25, "step0.005": 0.35, "p": 0.01},
-        "neurons": {"step0.05": 2.40, "step0.005": 2.55, "p": 0.15},
-        "connectivity": {"step0.05": 86.13, "step0.005": 85.09, "p": 0.36},
-        "macroclassifiers": {"step0.05": 16552.25, "step0.005": 18384.13, "p": 0.03},
-    },
-    "mountain_car": {  # Sect. 8.3, read off Fig. 10
-        "neurons": {"snn": 1.65},
-        "connectivity": {"snn": 84.5},
-    },
-}
 
 
 # --------------------------------------------------------------------------------------------
@@ -409,16 +387,12 @@ def overview(exp: Experiment) -> Table:
 def paper_numbers(experiment: str, summary: dict | None = None) -> dict:
     """The paper's numbers for an experiment as metric -> {config: value, "p": p}.
 
-    Taken from the experiment module's PAPER where it has one, else from `PAPER_FALLBACK`. A PAPER
-    keyed by grid step (grid_qlearning's) is mapped onto the configurations of `summary` whose
-    "step" matches.
+    From `jaxlcs.paper.NUMBERS`. Numbers keyed by grid step (grid_qlearning's) are mapped onto
+    the configurations of `summary` whose "step" matches.
     """
-    try:
-        paper = getattr(importlib.import_module(f"experiments.{experiment}"), "PAPER", None)
-    except ImportError:
-        paper = None
+    paper = NUMBERS.get(experiment)
     if paper is None:
-        return PAPER_FALLBACK.get(experiment, {})
+        return {}
     if all(isinstance(k, str) for k in paper):
         return paper
     out: dict[str, dict] = {"stability": {}, "final_exploit_steps": {}}
