@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 import envs
 from jaxlcs import ga, metrics, tcs, xcsf
 from jaxlcs.config import XCSFConfig
-from jaxlcs.population import empty, population_stats, weights_hash
+from jaxlcs.population import empty, population_stats
 
 STAT_NAMES = (
     "macroclassifiers",
@@ -47,7 +47,8 @@ STAT_NAMES = (
     "tau",
 )
 _TRIAL_KIND = {xcsf.EXPLORE: "explore", xcsf.EXPLOIT: "exploit", xcsf.PROBE: "probe"}
-CHECKPOINT_VERSION = 2  # 2: SeedState gained the TCS fields
+# 2: SeedState gained the TCS fields; 3: every field present (older layouts are not migrated)
+CHECKPOINT_VERSION = 3
 
 
 _INSERT_KEY = 0x47A  # folded into a seed's key for the deletions of an insertion
@@ -145,17 +146,15 @@ def _is_gymnax(env) -> bool:
     return hasattr(env, "observation_space") and not hasattr(env, "obs_size")
 
 
-def probe_rules(curves: dict, config: XCSFConfig, n_star: int, cap: int) -> dict[str, np.ndarray]:
+def probe_rules(curves: dict, config: XCSFConfig, n_star: int) -> dict[str, np.ndarray]:
     """{rule: [K] bool} for every rule of `metrics.PROBE_RULES`: which of a seed's probes count as
     optimal (by moves; under TCS also the fewest formations, as the `probe_optimal` curve).
 
-    curves: the seed's curves; n_star: `unjittered_probe_optimum`; cap: the probes' move cap. The
-    "exact" rule is the recorded `probe_optimal` curve itself. Curves from before `probe_goal`
-    (old checkpoints) take a probe that ended before the cap as one that reached the goal."""
+    curves: the seed's curves; n_star: `unjittered_probe_optimum`. The "exact" rule is the
+    recorded `probe_optimal` curve itself."""
     exact = np.asarray(curves["probe_optimal"], bool)
     steps = np.asarray(curves["probe_steps"], int)
-    goal = curves.get("probe_goal")
-    goal = steps < cap if goal is None else np.asarray(goal, bool)
+    goal = np.asarray(curves["probe_goal"], bool)
     timeout = config.timeout if config.tcs else None
     formations = curves.get("probe_formations") if config.tcs else None
     out = {"exact": exact}
@@ -881,8 +880,7 @@ class Run:
         n_star = None
         if self.probes:
             n_star = unjittered_probe_optimum(self.kernels.env, self.env_params)
-            cap = int(self.env_params.max_steps)
-            rows = [probe_rules(c, self.config, n_star, cap) for c in self.curves]
+            rows = [probe_rules(c, self.config, n_star) for c in self.curves]
             for rule in metrics.PROBE_RULES:
                 optimal = np.array([r[rule][:n_probe] for r in rows], bool).reshape(len(rows), -1)
                 by_rule[rule] = metrics.time_to_stability(optimal)
@@ -1015,23 +1013,15 @@ class Run:
             probes=blob["probes"],
             env_params=blob["env_params"],
         )
-        state = blob["state"]
-        if "whash" not in vars(state.pop):  # saved before Population.whash existed
-            object.__setattr__(state.pop, "whash", weights_hash(np.asarray(state.pop.net.weights)))
-        run.state = jax.tree.map(jnp.asarray, state)
+        run.state = jax.tree.map(jnp.asarray, blob["state"])
         run.trained_on = trained_on
         for r, st in zip(run.rngs, blob["rngs"], strict=True):
             r.bit_generator.state = st
         run.trials_done = blob["trials_done"]
         run.ee_done = blob["ee_done"]
         run.steps_taken = blob["steps_taken"]
-        # Checkpoints written before the exploit-only TCS counters existed lack them.
-        run.counters = {
-            **{k: np.zeros_like(v) for k, v in run.counters.items()},
-            **blob["counters"],
-        }
+        run.counters = blob["counters"]
         run.curves = blob["curves"]
-        # Checkpoints from before the drop curves lack them (and their trial's drops so far).
-        run.trial_drops = blob.get("trial_drops", run.trial_drops)
+        run.trial_drops = blob["trial_drops"]
         run.wall_time = blob["wall_time"]
         return run

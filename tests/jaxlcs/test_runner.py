@@ -2,7 +2,6 @@
 
 import dataclasses
 import os
-import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -62,18 +61,8 @@ def test_seed_alone_equals_seed_in_batch_and_repeats(net, tcs):
     _assert_trees_equal(_seed_state(alone, 0), _seed_state(again, 0))
 
 
-def _strip_cached_hashes(path: Path) -> None:
-    """Rewrite a checkpoint as one saved before Population.whash existed."""
-    with open(path, "rb") as f:
-        blob = pickle.load(f)
-    object.__delattr__(blob["state"].pop, "whash")
-    with open(path, "wb") as f:
-        pickle.dump(blob, f)
-
-
-# The last case: a checkpoint saved before the cached hashes (Run.load computes them).
-@pytest.mark.parametrize("tcs, old_format", [(False, False), (True, False), (True, True)])
-def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs, old_format):
+@pytest.mark.parametrize("tcs", [False, True])
+def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs):
     cfg = _cfg("snn", tcs=tcs, theta_ga=5.0 if tcs else 50.0)
     full = _run(cfg, [1, 2], 8)
     full.run(progress=False)
@@ -83,8 +72,6 @@ def test_checkpoint_and_resume_equals_uninterrupted(tmp_path, tcs, old_format):
     path = tmp_path / "run.ckpt"
     part.save(path)
     del part
-    if old_format:
-        _strip_cached_hashes(path)
     resumed = Run.load(path)
     pop = jax.device_get(resumed.state.pop)
     np.testing.assert_array_equal(pop.whash, weights_hash(pop.net.weights))
@@ -524,16 +511,12 @@ def test_probe_rules_by_hand():
         "probe_optimal": [True, False, True, False, False],
         "probe_formations": [2, 2, 3, 10, 2],
     }
-    got = probe_rules(curves, _cfg("snn"), 29, 200)
+    got = probe_rules(curves, _cfg("snn"), 29)
     np.testing.assert_array_equal(got["exact"], [True, False, True, False, False])
     np.testing.assert_array_equal(got["unjittered"], [True, True, True, False, False])
     # Under TCS (timeout 20) the moves criterion also asks for ceil(opt / 20) = 2 formations.
-    got = probe_rules(curves, _cfg("snn", tcs=True, timeout=20), 29, 200)
+    got = probe_rules(curves, _cfg("snn", tcs=True, timeout=20), 29)
     np.testing.assert_array_equal(got["unjittered"], [True, True, False, False, False])
-    # Curves from before probe_goal: a probe that ended before the cap reached the goal.
-    old = {k: v for k, v in curves.items() if k != "probe_goal"}
-    got = probe_rules(old, _cfg("snn"), 29, 200)
-    np.testing.assert_array_equal(got["unjittered"], [True, True, True, False, False])
 
 
 def test_results_report_stability_under_both_probe_rules():
