@@ -38,6 +38,7 @@ from experiments.common import (
 )
 from jaxlcs import metrics
 from jaxlcs.config import XCSFConfig
+from jaxlcs.results import Results
 from jaxlcs.runner import Run
 
 # Table column -> final population statistic of `Run.results()`.
@@ -81,12 +82,19 @@ class Spec:
     env_params: object = None
 
 
-def per_seed_metrics(results: dict) -> dict[str, list]:
-    """Table columns per seed from `Run.results()`; stability (the default probe rule's) and
-    stability_exact (results from before the rules lack it) are None for unstabilised seeds
-    (and stability_formations, TCS runs with probes only, `formations_stability`).
+def _results_dict(results) -> dict:
+    """`Run.results()`'s dict as it is, or that of a `jaxlcs.Results` (`Results.to_dict`)."""
+    return results.to_dict() if isinstance(results, Results) else results
+
+
+def per_seed_metrics(results: dict | Results) -> dict[str, list]:
+    """Table columns per seed from `Run.results()` or a `jaxlcs.Results` (seed records);
+    stability (the default probe rule's) and stability_exact (results from before the rules
+    lack it) are None for unstabilised seeds (and stability_formations, TCS runs with probes
+    only, `formations_stability`).
     final_exploit_*: the mean over the last 10% of exploit trials (formations under TCS only; goal:
     the share of those trials that reached the goal rather than the trial cap)."""
+    results = _results_dict(results)
     seeds = results["seeds"]
     out = {
         "stability": [
@@ -138,7 +146,10 @@ def save_curves(path: Path, results: dict) -> None:
     write_npz(path, arrays)
 
 
-def summarise_config(results: dict) -> dict:
+def summarise_config(results: dict | Results) -> dict:
+    """The summary.json entry of one configuration, from `Run.results()` or a `jaxlcs.Results`:
+    its settings, seeds, counters and each Table column's `metrics.summarise` dict."""
+    results = _results_dict(results)
     m = per_seed_metrics(results)
     counters = [k for k in results["seeds"][0] if k not in ("seed", "curves", "final")]
     counters = [k for k in counters if not k.startswith(_STABILITY_KEYS)]

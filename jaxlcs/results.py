@@ -153,6 +153,21 @@ class Results:
             population=population,
         )
 
+    def to_dict(self) -> dict:
+        """The inverse of `from_dict`: `Run.results()`'s layout, the settings of `meta` with
+        "seeds" a list of per-seed dicts ({"seed", "curves": {name: [T]}, "final": {stat: value},
+        and every other scalar by name, as Python numbers}), for code written against
+        `Run.results()` (`experiments.driver.per_seed_metrics`)."""
+        meta = {k: v for k, v in self.meta.items() if k not in ("format", "version")}
+        final = {k: k[len("final_") :] for k in self.scalars if k.startswith("final_")}
+        per_seed = []
+        for i, seed in enumerate(self.seeds.tolist()):
+            one = {"seed": seed, "curves": {k: v[i] for k, v in self.curves.items()}}
+            one["final"] = {stat: float(self.scalars[k][i]) for k, stat in final.items()}
+            one.update({k: v[i].item() for k, v in self.scalars.items() if k not in final})
+            per_seed.append(one)
+        return {**meta, "seeds": per_seed}
+
     # ------------------------------------------------------------------ views
 
     def __len__(self) -> int:

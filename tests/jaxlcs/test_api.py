@@ -79,6 +79,23 @@ def test_results_round_trip_through_a_file_without_pickles(tmp_path):
     assert slim.population is None and slim.curves.keys() == res.curves.keys()
 
 
+def test_to_dict_gives_back_the_runs_own_results_layout():
+    """`Results.to_dict` is `Run.results()`'s dict: per seed its curves, final statistics and
+    scalars, so code written for a run's results reads a saved Results too."""
+    run = Run("gridworld", SMALL, [3, 7], 8, env_params=SHORT)
+    direct = run.run(progress=False)
+    back = jaxlcs.Results.from_run(run, population=False).to_dict()
+    assert [s["seed"] for s in back["seeds"]] == [3, 7]
+    for ours, theirs in zip(back["seeds"], direct["seeds"], strict=True):
+        assert ours.keys() == theirs.keys() and ours["final"] == theirs["final"]
+        for name, curve in theirs["curves"].items():
+            np.testing.assert_array_equal(ours["curves"][name], curve, err_msg=name)
+        scalars = {k: v for k, v in theirs.items() if k not in ("curves", "final")}
+        assert {k: ours[k] for k in scalars} == scalars
+    for key in ("config", "env_params", "n_trials", "probes", "unjittered_opt"):
+        assert back[key] == json.loads(json.dumps(direct[key])), key  # tuples as JSON lists
+
+
 def test_a_corrupt_or_foreign_results_file_raises_value_error(tmp_path):
     res = _train([5])
     good = res.save(tmp_path / "good.npz")
