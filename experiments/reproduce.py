@@ -3,6 +3,7 @@
     python -m experiments.reproduce --quick          # every script's --quick profile
     python -m experiments.reproduce --paper          # the paper's profiles (days on 2 CPU cores)
     python -m experiments.reproduce --quick --only grid_nxcsf --only grid_qlearning
+    python -m experiments.reproduce --from-results results/paper --readme README.md
 
 Each experiment writes its results to `<out>/<name>/` (default out: results/reproduce-<profile>).
 The scripts skip configurations they finished earlier and resume an interrupted one from its
@@ -11,6 +12,11 @@ yet (the experiment is still being written) is skipped with a note; one that fai
 the others still run. Then `<out>/REPORT.md` gets each experiment's table (our mean ± std and
 p-value beside the paper's), its figures as PNGs under `<out>/figures/` (drawn by jaxlcs.plots,
 the notebooks' module), the machine, the commands and the wall times.
+
+`--from-results FOLDER` runs nothing: it rebuilds every table and figure of the paper from the
+seed records `experiments.campaign` wrote under FOLDER (`experiments.paper_report`), into
+`<out>/REPORT.md` (out: FOLDER unless --out), and with `--readme README.md` the README's results
+table.
 """
 
 from __future__ import annotations
@@ -194,7 +200,28 @@ def main(argv: list[str] | None = None) -> list[Outcome]:
     ap.add_argument("--out", type=Path, help="report and results folder")
     ap.add_argument("--only", action="append", metavar="NAME", help="run only these (repeatable)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument(
+        "--from-results",
+        type=Path,
+        dest="from_results",
+        metavar="FOLDER",
+        help="run nothing: the tables and figures from the campaign's seed records in FOLDER",
+    )
+    ap.add_argument(
+        "--readme", type=Path, help="with --from-results: the README whose results block to fill"
+    )
     args = ap.parse_args(argv)
+    if args.from_results is not None:
+        if args.quick or args.paper or args.only:
+            ap.error("--from-results runs nothing: leave out --quick, --paper and --only")
+        from experiments import paper_report
+
+        command = " ".join(["python -m experiments.reproduce", *(argv or sys.argv[1:])])
+        report = paper_report.write(args.from_results, args.out, args.readme, command)
+        print(f"report: {report}")
+        return []
+    if args.readme is not None:
+        ap.error("--readme goes with --from-results")
     profile = "paper" if args.paper else "quick"
     out = args.out or Path("results") / f"reproduce-{profile}"
     out.mkdir(parents=True, exist_ok=True)

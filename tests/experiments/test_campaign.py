@@ -1,13 +1,16 @@
-"""experiments.campaign: seed records of tiny real runs (under the test folder the overrides send
-them to), what each column runs, a paper seed's record size, bad input, and (slow) Ray tasks
-giving the records of one process."""
+"""experiments.campaign and `reproduce --from-results`: seed records of tiny real runs (under the
+test folder the overrides send them to), what each column runs, a paper seed's record size,
+bad input, the tables rebuilt from records (checked against numbers computed here from the raw
+npz arrays), the README block, and (slow) Ray tasks giving the records of one process."""
 
 import json
 import os
 import shutil
+import zipfile
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from envs import GridParams
 from experiments import (
@@ -19,6 +22,8 @@ from experiments import (
     grid_tcs_small_step,
     khepera,
     mountain_car,
+    paper_report,
+    reproduce,
 )
 from jaxlcs import XCSFConfig, tcs
 from jaxlcs.results import Results
@@ -200,6 +205,163 @@ def test_a_paper_seed_record_is_well_under_2_mb(records, tmp_path):
     uncompressed = sum(a.nbytes for a in curves.values())
     print(f"paper seed record: {path.stat().st_size} bytes, {uncompressed} uncompressed")
     assert path.stat().st_size < 1_000_000 and uncompressed < 2_000_000
+
+
+# ------------------------------------------------------------------------- the tables
+
+
+FAKE_SNN = {  # chosen numbers for three FAKE table1/snn records (see `fake_root`)
+    "final_mu": [0.3, 0.32, 0.35],
+    "final_connected": [4.0, 5.5, 4.5],
+    "final_connectivity": [70.0, 75.0, 71.0],
+    "final_macroclassifiers": [3000.0, 2900.0, 3300.0],
+    "time_to_stability": [8001, 9003, -1],
+    "stabilised": [True, True, False],
+}
+
+
+@pytest.fixture
+def fake_root(records, tmp_path):
+    """The real tiny table1/mlp and qlearning records, plus FAKE records: table1/snn seeds 0-2
+    are copies of the real mlp seed 0's record with `FAKE_SNN`'s numbers and net "snn" written
+    in, and table2/snn seed 0 a copy relabelled as table2/snn (for table3/step0.05 to read)."""
+    root = tmp_path / "paper-test"
+    shutil.copytree(records, root)
+    real = Results.load(records / "table1" / "mlp" / "seed0.npz")
+    for k in range(3):
+        fake = real.select([0])
+        fake.seeds = np.array([k])
+        fake.meta = json.loads(json.dumps(real.meta))
+        fake.meta["config"]["net"] = "snn"
+        fake.meta["extra"].update(column="snn", batch=[k])
+        for name, values in FAKE_SNN.items():
+            fake.scalars[name] = np.asarray(values[k : k + 1])
+        fake.save(root / "table1" / "snn" / f"seed{k}.npz")
+    twin = real.select([0])
+    twin.meta = json.loads(json.dumps(real.meta))
+    twin.meta["extra"].update(table="table2", column="snn")
+    twin.save(root / "table2" / "snn" / "seed0.npz")
+    return root
+
+
+def _expected(root):
+    """Per column and Table metric, the per-seed values from the raw npz arrays."""
+    out = {}
+    for col in ("mlp", "snn"):
+        files = sorted((root / "table1" / col).glob("seed*.npz"))
+        arrays = [_npz(f)[1] for f in files]
+        out[col] = {
+            m: np.array([a[f"scalar/final_{s}"][0] for a in arrays])
+            for m, s in (
+                ("mutation", "mu"),
+                ("neurons", "connected"),
+                ("connectivity", "connectivity"),
+                ("macroclassifiers", "macroclassifiers"),
+            )
+        }
+        out[col]["final_exploit_steps"] = np.array(
+            [a["curve/exploit_steps"][0, -1:].mean() for a in arrays]  # 10% of 8 trials: 1
+        )
+    return out
+
+
+def _text(values) -> str:
+    v = np.asarray(values, float)
+    return f"{v.mean():.4g} ± {v.std(ddof=1):.3g} (n={v.size})"
+
+
+def test_tables_from_records_match_numbers_computed_from_the_arrays(fake_root, tmp_path):
+    out, readme = tmp_path / "report", tmp_path / "README.md"
+    readme.write_text("intro\n<!-- results:begin -->\nold table\n<!-- results:end -->\nafter\n")
+    argv = ["--from-results", str(fake_root), "--out", str(out), "--readme", str(readme)]
+    assert reproduce.main(argv) == []
+    text = (out / "REPORT.md").read_text()
+    want = _expected(fake_root)
+    reports = {r.table.name: r for r in paper_report.build(fake_root)}
+    rows = {r.metric: r for r in reports["table1"].rows}
+    for metric in ("mutation", "neurons", "connectivity", "macroclassifiers"):
+        snn, mlp = want["snn"][metric], want["mlp"][metric]
+        np.testing.assert_allclose(snn, FAKE_SNN[f"final_{driver.METRIC_SOURCE[metric]}"])
+        p = stats.ttest_ind(snn, mlp, equal_var=True).pvalue
+        assert rows[metric].ours["snn"]["mean"] == pytest.approx(snn.mean())
+        assert rows[metric].ours["mlp"]["std"] == pytest.approx(mlp.std(ddof=1))
+        assert rows[metric].p_ours == pytest.approx(p)
+        line = f"| {metric} | {_text(snn)} | "
+        assert line in text and f"| {_text(mlp)} | " in text and f"| {p:.3g} |" in text
+    steps = want["mlp"]["final_exploit_steps"]
+    assert f"| final_exploit_steps | {_text(want['snn']['final_exploit_steps'])} |" in text
+    assert f"| {_text(steps)} |" in text
+    # stability: over the stabilised seeds, saying how many; none of the mlp's 8-trial seeds
+    stable = np.array([8001, 9003], float)
+    assert f"| stability | {_text(stable).replace('(n=2)', '(2/3 stabilised)')} | 8280.5 |" in text
+    assert "| none of 2 stabilised | 11453.5 | n/a | 0.13 |" in text
+    assert "| seeds | 3 | 10 | 2 | 10 |" in text
+    assert (
+        "- stability, mlp (paper 11453.5): **not reproduced**: none of 2 seeds stabilised" in text
+    )
+    # the paper's 0.108 lies outside our snn interval: said so, with the interval
+    mu = want["snn"]["mutation"]
+    half = stats.t.ppf(0.975, 2) * mu.std(ddof=1) / np.sqrt(3)
+    assert (
+        f"- mutation, snn (paper 0.108): **not reproduced**: ours {_text(mu)}, 95% CI "
+        f"[{mu.mean() - half:.4g}, {mu.mean() + half:.4g}]"
+    ) in text
+    # Table 2 has one (FAKE) snn seed and no mlp; Table 3's step0.05 reads table2/snn's seed
+    t3 = reports["table3"].columns
+    assert (t3["step0.05"].n_seeds, t3["step0.05"].source, t3["step0.005"].n_seeds) == (
+        1,
+        "table2/snn",
+        0,
+    )
+    assert "| seeds | 1 | 10 | 0 | 10 | 0 | 10 | 0 | 10 |  |  |" in text
+    assert "**Not the paper's settings**" in text and "n_trials (8, not 20000)" in text
+    # Q-learning: the final exploit steps over the last 10% of exploit trials (1 of 4)
+    q = [
+        _npz(f)[1]["curve/exploit_steps"][0, -1:].mean()
+        for f in sorted((fake_root / "qlearning" / "step0.05").glob("*.npz"))
+    ]
+    assert f"| final_exploit_steps | {_text(q)} | optimal (opt 18.6) | not run |" in text
+    for name in ("table1-snn", "table1-mlp", "table3-step0.05", "qlearning-step0.05"):
+        assert (out / "figures" / f"{name}.png").stat().st_size > 0
+        assert f"](figures/{name}.png)" in text
+    assert not (out / "figures" / "table2-mlp.png").exists()
+    # README: only the block between the markers changes
+    new = readme.read_text()
+    assert new.startswith("intro\n<!-- results:begin -->\n") and new.endswith(
+        "<!-- results:end -->\nafter\n"
+    )
+    assert "old table" not in new
+    assert (
+        f"| Table 1 | snn | 3 | {stable.mean():.4g} (2 stable) / 8280.5 | {mu.mean():.4g} / 0.108 |"
+        in new
+    )
+    assert "| Table 2 | mlp | 0 | not run / 5687.5 |" in new
+
+
+def test_bad_records_and_readmes_are_refused_by_name(fake_root, tmp_path):
+    readme = tmp_path / "README.md"
+    readme.write_text("no markers here\n")
+    with pytest.raises(ValueError, match="has no <!-- results:begin -->"):
+        paper_report.write(fake_root, tmp_path / "r", readme)
+    with pytest.raises(ValueError, match="does not exist"):
+        paper_report.build(tmp_path / "nothing")
+    misplaced = fake_root / "table2" / "mlp"
+    misplaced.mkdir()
+    shutil.copy(fake_root / "table1" / "mlp" / "seed0.npz", misplaced / "seed0.npz")
+    with pytest.raises(ValueError, match=r"is of table 'table1', not 'table2': it is in the wrong"):
+        paper_report.build(fake_root)
+    shutil.rmtree(misplaced)
+    with zipfile.ZipFile(fake_root / "table1" / "snn" / "seed1.npz", "w") as z:
+        z.writestr("seeds.npy", b"truncated")
+    with pytest.raises(ValueError, match=r"snn/seed1\.npz is corrupt or not a record"):
+        reproduce.main(["--from-results", str(fake_root), "--out", str(tmp_path / "r")])
+
+
+def test_reproduce_from_results_takes_no_run_options(tmp_path):
+    with pytest.raises(SystemExit):
+        reproduce.main(["--from-results", str(tmp_path), "--quick"])
+    with pytest.raises(SystemExit):
+        reproduce.main(["--readme", "README.md", "--out", str(tmp_path)])
 
 
 @pytest.mark.slow
