@@ -15,7 +15,7 @@ from flax import struct
 
 import envs
 from envs.base import action_decoding
-from jaxlcs import mlp, networks, patterns, tcs
+from jaxlcs import mlp, networks, patterns, snn, tcs
 from jaxlcs.actions import (  # noqa: F401 - part of this module's interface
     choose_action,
     max_prediction,
@@ -126,9 +126,13 @@ def population_high(pop: Population, x: jax.Array, config: XCSFConfig) -> jax.Ar
     ps = patterns.for_config(config, n_inputs)
     p, certain = patterns.pattern_of(ps, x)
     looked_up = patterns.decode(jnp.take(pop.cache["table"], p, axis=1))
-    # The fallback's loop carries the fresh membranes: a body that did not depend on its carry
-    # would be hoisted out of the loop by XLA, and run at every step.
-    fresh = networks.initial_state(config.net, pop.capacity, n_inputs, config)
+    # The fallback builds its fresh membranes inside its loop, from the loop's round counter (a
+    # float32 0): built outside, they would be filled at every step; a body that did not
+    # depend on its carry would be hoisted out of the loop by XLA, and run at every step.
+    def fresh(zero):
+        c_ini = jnp.float32(config.snn_c_ini) + zero
+        return snn.initial_state(pop.capacity, n_inputs, config.max_hidden, c_ini)
+
     evaluated, _ = evaluate_if(~certain, pop.net, x, fresh, config)
     return jnp.where(certain, looked_up, evaluated)
 
@@ -191,11 +195,22 @@ def evaluate_rows(
 def evaluate_if(pred: jax.Array, net: Networks, x: jax.Array, state, config: XCSFConfig):
     """`networks.evaluate` of everyone where `pred`, else (all False, `state`). A loop of at
     most one round rather than a select: under `vmap` over seeds it runs only when some seed
-    needs it."""
+    needs it. `state` may be a function of a float32 zero (the round counter, so that it is
+    built inside the loop) returning the state to evaluate from; the state returned is then
+    None."""
     n = net.node_alive.shape[0]
 
     def cond(carry):
         return (carry[0] == 0) & pred
+
+    if callable(state):
+
+        def body_built(carry):
+            built = state(carry[0].astype(jnp.float32) * jnp.float32(0))
+            return jnp.int32(1), networks.evaluate(config.net, net, x, built, config)[0]
+
+        init = (jnp.int32(0), jnp.zeros((n, N_OUTPUTS), bool))
+        return jax.lax.while_loop(cond, body_built, init)[1], None
 
     def body(carry):
         high, st = networks.evaluate(config.net, net, x, carry[2], config)
