@@ -5,10 +5,15 @@
     python -m experiments.merge --out results/khepera-paper results/khepera-s0 results/khepera-s1
 
 A paper profile can take days on one machine; `--first-seed` runs some of its seeds on each
-machine (or session), and this script puts them back together. Every configuration a folder
-holds must have been run with the same settings in every folder that holds it (config, env and
-its params, trials, probes; the LIF kernel choice does not count, as in `experiments.driver`),
-and no seed may appear twice: otherwise a `ValueError` names the folder and what differs.
+machine (or session), and this script puts them back together. For the paper's tables
+`experiments.campaign` does this without the merging: one record per seed under
+`results/paper/`, resumed seed by seed, and `--ray` to spread the seeds (docs/results.md);
+this script stays for the scripts' own results folders (ablations, other settings).
+
+Every configuration a folder holds must have been run with the same settings in every folder
+that holds it (config, env and its params, trials, probes; the LIF kernel choice does not
+count, as in `experiments.driver`), and no seed may appear twice: otherwise a `ValueError`
+names the folder and what differs.
 
 What `<out>/` gets:
 - `summary.json` as `experiments.driver` writes it, over all the seeds: per-seed lists (seeds,
