@@ -433,7 +433,8 @@ class _SafeUnpickler(pickle.Unpickler):
             root in self.allow
             or module in self.allow
             or (module == "builtins" and name in _SAFE_BUILTINS)
-            or (module, name) in {("copyreg", "_reconstructor"), ("_codecs", "encode")}
+            or (module, name)
+            in {("copyreg", "_reconstructor"), ("_codecs", "encode"), ("types", "SimpleNamespace")}
         )
         if not ok:
             raise pickle.UnpicklingError(f"refusing to load {module}.{name}")
