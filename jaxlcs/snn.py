@@ -35,7 +35,7 @@ Two implementations of the same dynamics:
   neuron did not spike and -1 where it did (membranes are never negative, eq. 2), and every
   packed array is a loop carry, so each layer's currents are computed once per sub-step. Under
   `vmap` over seeds (same constants) the seed axis is folded into the population, so S seeds of
-  C classifiers run as one population of S*C. `experiments/bench_kernels.py` measures the
+  C classifiers run as one population of S*C. `experiments/bench/kernels.py` measures the
   alternatives against the previous kernel (classifier-last blocks of 32).
 
 `evaluate` with `SNNParams.native` (XCSFConfig.snn_kernel, "auto" by default) runs the same
@@ -59,7 +59,7 @@ from jaxlcs.population import N_OUTPUTS, Networks
 # Classifiers per block of `evaluate`: 128 classifiers (8 tiles of 16) keep a block's weights
 # (128 x 19 x 18 float32 = 175 KiB at H = 16) and their tiled copy in L2 for all sub-steps; 64-160
 # measured alike, 192+ slower, and 32 (the previous kernel's L1-sized block) pays the per-block
-# loop overhead 4 times as often (experiments/bench_kernels.py).
+# loop overhead 4 times as often (experiments/bench/kernels.py).
 DEFAULT_CHUNK = 128
 LANES = 16  # classifiers per tile: 16 float32 lanes (two AVX2 or one AVX-512 vector)
 _SPIKED = -1.0  # packed value of a neuron that spiked this sub-step
@@ -321,7 +321,7 @@ def _evaluate_population(
         # as a 2-D transpose of each tile ([L, target*source] -> [target*source, L]): XLA's CPU
         # code for it, and for the rollout loop that reads it, took 0.72-0.85x the time of the
         # 4-D transpose [n, L, target, source] -> [n, target, source, L] (equal results;
-        # `experiments/bench_kernels.py --profile` prints the kernel's ops).
+        # `experiments/bench/kernels.py --profile` prints the kernel's ops).
         w_t = jnp.where(enabled, weights, 0.0).reshape(block // lanes, lanes, -1)
         w_t = jnp.swapaxes(w_t, 1, 2).reshape(block // lanes, n_targets, n_sources, lanes)
         x_b = (

@@ -1,7 +1,7 @@
 """Benchmark: the engine with its seeds split over several CPU devices, beside one device.
 
-    python -m experiments.bench_devices                  # SNN and MLP, N = 2000, S = 2, 4, 16
-    python -m experiments.bench_devices --devices 2 --cases snn:2000:4 --rounds 6
+    python -m experiments.bench.devices                  # SNN and MLP, N = 2000, S = 2, 4, 16
+    python -m experiments.bench.devices --devices 2 --cases snn:2000:4 --rounds 6
 
 XLA runs each call of a jitted kernel on one core. `Run(devices=D)` splits the S seeds over D
 devices (`shard_map` over the seed axis), and on CPU each device is a core: this script starts
@@ -99,7 +99,7 @@ def main(argv: list[str] | None = None) -> dict:
             ]
         )
     command = " ".join(
-        ["python -m experiments.bench_devices", *(sys.argv[1:] if argv is None else argv)]
+        ["python -m experiments.bench.devices", *(sys.argv[1:] if argv is None else argv)]
     )
     header = [
         "case",

@@ -1,8 +1,8 @@
 """Benchmark of the network kernels (jaxlcs.snn, jaxlcs.mlp): one evaluation of a population.
 
-    python -m experiments.bench_kernels            # all variants, 30 timed rounds
-    python -m experiments.bench_kernels --quick    # the default kernels, old and new, 10 rounds
-    python -m experiments.bench_kernels --quick --profile  # and where its time goes
+    python -m experiments.bench.kernels            # all variants, 30 timed rounds
+    python -m experiments.bench.kernels --quick    # the default kernels, old and new, 10 rounds
+    python -m experiments.bench.kernels --quick --profile  # and where its time goes
 
 Populations as in the paper's grid runs: I = 2 inputs, H = 16 padded hidden neurons of which 1-5
 are alive (random subset), O = 3 outputs, every live legal link enabled. Sizes: C = 20000 and
@@ -463,7 +463,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     result = {
         "command": " ".join(
-            ["python -m experiments.bench_kernels", *(sys.argv[1:] if argv is None else argv)]
+            ["python -m experiments.bench.kernels", *(sys.argv[1:] if argv is None else argv)]
         ),
         "utc": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": machine(),

@@ -9,7 +9,7 @@ Measures, in one run on this machine:
 - Latency: the wall time of one jitted `env.step` call for one world (one control step, sensors
   included), dispatch included, as a learner stepping from Python would see it.
 
-Compile times are reported too. Usage: `python -m experiments.bench_khepera [--quick]`.
+Compile times are reported too. Usage: `python -m experiments.bench.khepera [--quick]`.
 """
 
 from __future__ import annotations

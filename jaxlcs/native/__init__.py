@@ -3,7 +3,7 @@
 `lif.cc` beside this file computes what `snn._evaluate_population` computes, with the same float32
 operations in the same order, so its results are equal bit for bit
 (`tests/jaxlcs/test_native.py`); the XLA kernel spends its time moving weights into tiles and
-launching ~15000 small operations per call (`experiments/bench_kernels.py --profile`), the native
+launching ~15000 small operations per call (`experiments/bench/kernels.py --profile`), the native
 one walks the classifiers once. No build step at install: the first use compiles `lif.cc` with the
 system C++ compiler (``$CXX``, else ``c++``) against `jax.ffi.include_dir()` into a cache folder
 (``$JAXLCS_CACHE_DIR``, else ``~/.cache/jaxlcs``), keyed by the source, the flags, the jaxlib

@@ -68,13 +68,13 @@ def test_tiny_profile_runs_and_writes_json(tmp_path, capsys):
 
 
 def test_bench_devices_rejects_bad_cases_before_starting_jax():
-    from experiments import bench_devices
+    from experiments.bench import devices
 
     with pytest.raises(ValueError, match="--devices"):
-        bench_devices._parse(["--devices", "1"])
+        devices._parse(["--devices", "1"])
     with pytest.raises(ValueError, match="net:N:S"):
-        bench_devices._parse(["--devices", "2", "--cases", "lif:2000:4"])
+        devices._parse(["--devices", "2", "--cases", "lif:2000:4"])
     with pytest.raises(ValueError, match="multiple of --devices"):
-        bench_devices._parse(["--devices", "2", "--cases", "snn:2000:3"])
-    args = bench_devices._parse(["--devices", "2", "--cases", "mlp:200:4"])
+        devices._parse(["--devices", "2", "--cases", "snn:2000:3"])
+    args = devices._parse(["--devices", "2", "--cases", "mlp:200:4"])
     assert args.cases == [("mlp", 200, 4)]
