@@ -40,7 +40,7 @@ REGISTRY: dict[str, Callable[[], Environment]] = {
     # An ablation, not [P]'s task: the last bump's bumpers among the inputs (KheperaBumpInputsEnv).
     "khepera-bump-inputs": _khepera_bump_inputs,
     # [P]'s task (KheperaEnv's six inputs) whose state also tracks the last bump's bumpers, for
-    # diagnostics (`experiments.khepera_policy`); the same world for the same keys.
+    # diagnostics (`experiments.analysis.khepera_policy`); the same world for the same keys.
     "khepera-bump-tracked": _khepera_bump_tracked,
 }
 

@@ -332,7 +332,7 @@ def reference_report(
 
 def reference_reports(params: KheperaParams, n_trials: int, timeout: int, ir_threshold) -> dict:
     """Every `REFERENCE_KEYS` policy's `reference_report` over the same starts, by key; what
-    `--reference K` here and in `experiments.khepera_policy` runs and saves."""
+    `--reference K` here and in `experiments.analysis.khepera_policy` runs and saves."""
     return {
         key: reference_report(params, n_trials, timeout, ir_threshold, policy)
         for key, (policy, _) in REFERENCE_KEYS.items()
@@ -354,7 +354,7 @@ def pct_text(v) -> str:
 
 
 def reference_text(r: dict) -> str:
-    """One line of a `reference_report`'s means, as `main` and `experiments.khepera_policy`
+    """One line of a `reference_report`'s means, as `main` and `experiments.analysis.khepera_policy`
     print them."""
     return (
         f"{r['trials']} trials: {r['mean_formations']:.1f} [M] formations, "

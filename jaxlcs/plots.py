@@ -209,7 +209,7 @@ def plot_drops(curves: dict, window: int = 25, title: str | None = None) -> Figu
     if missing:
         raise ValueError(
             f"plot_drops needs the TCS curves {missing} (runs since the per-trial drops were "
-            "recorded; `experiments.snapshots` splits older runs that kept snapshots)"
+            "recorded; `experiments.analysis.snapshots` splits older runs that kept snapshots)"
         )
 
     def means(key: str) -> np.ndarray:  # [blocks]: a curve's block means, averaged over seeds

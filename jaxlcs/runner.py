@@ -395,7 +395,7 @@ def _build_play(k: xcsf.Kernels, record, max_steps: int):
 
 #: Config fields `Run.load` may change on a saved run (they leave every state array's shape):
 #: the first three replay a trained population under an ablation; theta_ga (inf: no GA), phi and
-#: mu_max also branch a run from a snapshot under an intervention (`experiments.branch`).
+#: mu_max also branch a run from a snapshot under an intervention (`experiments.analysis.branch`).
 REPLAY_FIELDS = ("tcs_membranes", "tcs_reselection", "timeout", "theta_ga", "phi", "mu_max")
 
 
@@ -744,8 +744,8 @@ class Run:
         trial N (so with one seed, the population right after trial N, before its probe; with
         several, the others may be a few trials on). Each is a checkpoint like
         `checkpoint`'s: `Run.load` it to look inside or replay the population of that point
-        (`experiments.khepera_policy`, `experiments.inspect_population`). A resumed run saves
-        the snapshots it has not passed yet. Saving changes nothing in the run.
+        (`experiments.analysis.khepera_policy`, `experiments.analysis.inspect_population`). A
+        resumed run saves the snapshots it has not passed yet. Saving changes nothing in the run.
         """
         if snapshot_every is not None:
             if not isinstance(snapshot_every, int | np.integer) or snapshot_every < 1:

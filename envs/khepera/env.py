@@ -379,7 +379,7 @@ class KheperaBumpInputsEnv(KheperaEnv):
 
     With `show=False` the bumpers stay out of the observation (the plain env's six inputs) and
     only the state tracks them: the same task as `KheperaEnv`, for diagnostics that need to know
-    which bumper fired (`experiments.khepera_policy` replays plain runs on it)."""
+    which bumper fired (`experiments.analysis.khepera_policy` replays plain runs on it)."""
 
     def __init__(
         self,

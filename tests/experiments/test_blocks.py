@@ -1,4 +1,4 @@
-"""experiments.blocks: a run's learning curve per block of exploit trials and probes."""
+"""experiments.analysis.blocks: a run's learning curve per block of exploit trials and probes."""
 
 import json
 import pickle
@@ -6,7 +6,8 @@ import pickle
 import numpy as np
 import pytest
 
-from experiments import blocks, grid_tcs
+from experiments import grid_tcs
+from experiments.analysis import blocks
 from jaxlcs import tcs
 
 TINY = ["--trials", "8", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]

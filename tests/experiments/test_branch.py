@@ -1,11 +1,11 @@
-"""experiments.branch: a run continued from its snapshot under changed settings."""
+"""experiments.analysis.branch: a run continued from its snapshot under changed settings."""
 
 import json
 
 import numpy as np
 import pytest
 
-from experiments import branch
+from experiments.analysis import branch
 from jaxlcs.runner import Run
 
 

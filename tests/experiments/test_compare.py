@@ -1,4 +1,5 @@
-"""experiments.compare: two finished configurations side by side, seed by seed, with t-tests."""
+"""experiments.analysis.compare: two finished configurations side by side, seed by seed, with
+t-tests."""
 
 import json
 
@@ -6,7 +7,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from experiments import compare, driver, grid_nxcsf
+from experiments import driver, grid_nxcsf
+from experiments.analysis import compare
 from jaxlcs.runner import Run
 
 TINY = ["--trials", "4", "--N", "60", "--max-hidden", "4", "--no-progress", "--net", "mlp"]

@@ -1,4 +1,5 @@
-"""experiments.compare_trials: per-trial windows of runs and floors, with Mann-Whitney U p."""
+"""experiments.analysis.compare_trials: per-trial windows of runs and floors, with Mann-Whitney
+U p."""
 
 import json
 import pickle
@@ -7,7 +8,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from experiments import compare_trials, khepera
+from experiments import khepera
+from experiments.analysis import compare_trials
 from experiments.common import write_json, write_npz
 
 

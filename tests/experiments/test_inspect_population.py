@@ -10,7 +10,7 @@ import pytest
 
 import envs
 from envs.gridworld import GridParams
-from experiments import inspect_population
+from experiments.analysis import inspect_population
 from jaxlcs import ga, networks, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import empty, random_networks

@@ -9,7 +9,8 @@ import pytest
 
 from envs.gridworld import GridParams
 from envs.khepera.env import FORWARD, LEFT, RIGHT
-from experiments import khepera, khepera_policy
+from experiments import khepera
+from experiments.analysis import khepera_policy
 from jaxlcs.runner import Run
 
 F, L, R = FORWARD, LEFT, RIGHT

@@ -1,11 +1,12 @@
-"""The no-selection structure baseline (experiments/neutral_structure.py); XCSFConfig.from_dict."""
+"""The no-selection structure baseline (experiments/analysis/neutral_structure.py);
+XCSFConfig.from_dict."""
 
 import dataclasses
 import json
 
 import pytest
 
-from experiments import neutral_structure
+from experiments.analysis import neutral_structure
 from jaxlcs.config import XCSFConfig
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from envs.gridworld import GridParams
-from experiments import probe_policy
+from experiments.analysis import probe_policy
 from jaxlcs import xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run

@@ -1,4 +1,4 @@
-"""experiments.snapshots: where a TCS run's [M] formations come from, window by window."""
+"""experiments.analysis.snapshots: where a TCS run's [M] formations come from, window by window."""
 
 import dataclasses
 import pickle
@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from experiments import blocks, snapshots
+from experiments.analysis import blocks, snapshots
 from jaxlcs import tcs
 
 

@@ -1,8 +1,9 @@
 """Why a grid run's probes are not optimal, and whether its greedy policy holds still between
 trials: the diagnostics behind the README's account of TCS stability (SPEC 5.2).
 
-    python -m experiments.probe_policy results/<run>/snn.ckpt
-    python -m experiments.probe_policy <run>.ckpt --probes 200 --follow 120 --follow-probes 8
+    python -m experiments.analysis.probe_policy results/<run>/snn.ckpt
+    python -m experiments.analysis.probe_policy <run>.ckpt --probes 200 --follow 120 \\
+        --follow-probes 8
 
 For each seed of a grid checkpoint (`jaxlcs.runner.Run.save`; a run with probes):
 

@@ -1,20 +1,21 @@
 """Runs' per-trial figures side by side over windows of exploit trials, with Mann-Whitney U tests:
-for runs of one seed each, which a t-test over seeds (`experiments.compare`) cannot compare (the
-Khepera runs), and for a run against a hand-written policy's floor on the same world.
+for runs of one seed each, which a t-test over seeds (`experiments.analysis.compare`) cannot
+compare (the Khepera runs), and for a run against a hand-written policy's floor on the same world.
 
-    python -m experiments.compare_trials results/khepera-rt-seed2 results/khepera-rt-mumax-seed2 \\
-        --windows 50:125,200:250,0:end --within 11
-    python -m experiments.compare_trials results/khepera-rt-mumax-seed2 --floor forward,reactive
+    python -m experiments.analysis.compare_trials results/khepera-rt-seed2 \\
+        results/khepera-rt-mumax-seed2 --windows 50:125,200:250,0:end --within 11
+    python -m experiments.analysis.compare_trials results/khepera-rt-mumax-seed2 \\
+        --floor forward,reactive
 
-Each run is what `experiments.blocks` reads: a results folder, `FOLDER:NAME`, or a `.ckpt` file
-(a run still going compares on the trials its checkpoint holds). `--column` is the per-trial curve
-compared, `exploit_formations` ([M] formations per exploit trial, the TCS steps-to-goal, SPEC
-4.10) unless told. Per window `lo:hi` (exploit trials lo .. hi-1; `hi` may be `end`), per seed
-of the first run, the table gives each run's trials in it (the n, mean and median, and with
-`--within F` the share at most F), and the two-sided Mann-Whitney U p (`scipy.stats.mannwhitneyu`
-with its defaults) of the first run's trials against each other's. The second run's seed is the
-one at the same position. A window is cut to the longest run's trials (and left out past them);
-a shorter run gives what it has in it.
+Each run is what `experiments.analysis.blocks` reads: a results folder, `FOLDER:NAME`, or a `.ckpt`
+file (a run still going compares on the trials its checkpoint holds). `--column` is the per-trial
+curve compared, `exploit_formations` ([M] formations per exploit trial, the TCS steps-to-goal, SPEC
+4.10) unless told. Per window `lo:hi` (exploit trials lo .. hi-1; `hi` may be `end`), per seed of
+the first run, the table gives each run's trials in it (the n, mean and median, and with `--within
+F` the share at most F), and the two-sided Mann-Whitney U p (`scipy.stats.mannwhitneyu` with its
+defaults) of the first run's trials against each other's. The second run's seed is the one at the
+same position. A window is cut to the longest run's trials (and left out past them); a shorter run
+gives what it has in it.
 
 `--floor P,...` adds `experiments.khepera.reference_report`s of those policies (`forward`,
 `reactive`, `random-set`, ...; `REFERENCE_POLICIES`) over `--floor-trials` fresh starts, on the
@@ -33,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from experiments import blocks
+from experiments.analysis import blocks
 from experiments.common import format_table, read_checkpoint, require_at_least, write_json
 
 DEFAULT_COLUMN = "exploit_formations"

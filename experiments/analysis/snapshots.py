@@ -1,8 +1,9 @@
 """Where a TCS run's [M] formations come from, window by window: the run's snapshots
 (`--snapshot-every K`, `<out>/snapshots/<name>.trial<N>.ckpt`) read in trial order.
 
-    python -m experiments.snapshots results/khepera-n3000-snn-reverse-turn0.5-seed2-snapshots
-    python -m experiments.snapshots <out>/snapshots --name snn --json windows.json
+    python -m experiments.analysis.snapshots \\
+        results/khepera-n3000-snn-reverse-turn0.5-seed2-snapshots
+    python -m experiments.analysis.snapshots <out>/snapshots --name snn --json windows.json
 
 Under TCS an exploit trial forms one [M] at its start and one more after every drop of the set in
 control (SPEC 4.5-4.7), so its formations are 1 + its drops, and the drops have four reasons:
@@ -17,14 +18,14 @@ window between consecutive snapshots (the first from trial 0) and per seed, the 
 - the population at the window's end (the last statistics record in its snapshot): μ, connected
   hidden neurons, macroclassifiers.
 
-Formations = 1 + the four drops, trial for trial, so the columns decompose a rise or fall of the
-[M] curve. (Runs since the drop curves were added also record each trial's drops,
-`exploit_drop_forced` etc., for `experiments.blocks` and `experiments.compare_trials
---column`; the snapshots give the same per window for runs from before, and the population
-beside it.) A window's figures are those of the seed's own trials in it. With several seeds, a
-snapshot is saved once the slowest has finished trial N, and the others may be a trial or two
-on, or part-way through a trial whose drops the counters already hold: for them 1 + the drops
-may exceed the formations by that partial trial's.
+Formations = 1 + the four drops, trial for trial, so the columns decompose a rise or fall of the [M]
+curve. (Runs since the drop curves were added also record each trial's drops, `exploit_drop_forced`
+etc., for `experiments.analysis.blocks` and `experiments.analysis.compare_trials --column`; the
+snapshots give the same per window for runs from before, and the population beside it.) A window's
+figures are those of the seed's own trials in it. With several seeds, a snapshot is saved once the
+slowest has finished trial N, and the others may be a trial or two on, or part-way through a trial
+whose drops the counters already hold: for them 1 + the drops may exceed the formations by that
+partial trial's.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.blocks import state_at
+from experiments.analysis.blocks import state_at
 from experiments.common import format_table, read_checkpoint, write_json
 from jaxlcs import tcs
 

@@ -1,7 +1,7 @@
 """What a Khepera run's greedy policy does near walls: the learnt actions set against the reference
 rule (`experiments.khepera.reference_action`), step by step, on the same readings.
 
-    python -m experiments.khepera_policy results/<run>/snn.final.ckpt --trials 8
+    python -m experiments.analysis.khepera_policy results/<run>/snn.final.ckpt --trials 8
 
 For each seed of a Khepera checkpoint (`jaxlcs.runner.Run.save`), `--trials` greedy exploit
 trials (keys 0, 1, ...) are replayed on a copy of the seed's state (`Run.play`; the copy's updates

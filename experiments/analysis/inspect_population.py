@@ -1,9 +1,9 @@
 """What a saved population has learned: how general its conditions are and how its values compare
 with the optimum (the diagnostics behind the README's account of the non-TCS plateau).
 
-    python -m experiments.inspect_population results/grid_nxcsf-n1000-mu/snn-mu.final.ckpt
-    python -m experiments.inspect_population <run>.ckpt --states 512 --out report.json
-    python -m experiments.inspect_population --random mlp   # the covering distribution instead
+    python -m experiments.analysis.inspect_population results/grid_nxcsf-n1000-mu/snn-mu.final.ckpt
+    python -m experiments.analysis.inspect_population <run>.ckpt --states 512 --out report.json
+    python -m experiments.analysis.inspect_population --random mlp  # the covering distribution
 
 For each seed of a checkpoint (`jaxlcs.runner.Run.save`, or a driver's `<name>.final.ckpt`):
 

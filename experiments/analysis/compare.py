@@ -3,15 +3,15 @@ baseline, one seed range against another, or one experiment's configuration agai
 
     python -m experiments.grid_tcs --quick --net snn --out results/tcs-phi045
     python -m experiments.grid_tcs --quick --net snn --phi 0 --out results/tcs-phi0
-    python -m experiments.compare results/tcs-phi045 results/tcs-phi0
-    python -m experiments.compare results/grid_tcs-quick:snn results/grid_tcs-quick:mlp
+    python -m experiments.analysis.compare results/tcs-phi045 results/tcs-phi0
+    python -m experiments.analysis.compare results/grid_tcs-quick:snn results/grid_tcs-quick:mlp
 
 Each argument is a results folder (`experiments.driver`'s layout) or `FOLDER:NAME` for one of its
 configurations; a folder that holds one configuration needs no name. A run that is still going or
 was stopped compares on what its checkpoint holds so far: name the `<name>.ckpt` file itself
-(`python -m experiments.compare results/a/snn.ckpt results/b/snn.ckpt`); its seeds may have done
-different numbers of trials, its "final" figures are the last recorded, and its final exploit
-columns the mean over the last 10% of the exploit trials done. What is compared, per seed:
+(`python -m experiments.analysis.compare results/a/snn.ckpt results/b/snn.ckpt`); its seeds may
+have done different numbers of trials, its "final" figures are the last recorded, and its final
+exploit columns the mean over the last 10% of the exploit trials done. What is compared, per seed:
 - the experiment tables' columns from `summary.json` (stability over the stabilised seeds only, as
   in the tables; under TCS also stability_formations, counting a probe optimal when it takes the
   fewest [M] formations however many moves, from the curves where an older summary lacks it; μ,

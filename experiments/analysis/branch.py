@@ -1,7 +1,7 @@
 """Continue a saved run from one of its snapshots (or any checkpoint) under changed settings: an
 intervention at trial N on the very population the run had there.
 
-    python -m experiments.branch results/<run>/snapshots/<name>.trial200.ckpt \\
+    python -m experiments.analysis.branch results/<run>/snapshots/<name>.trial200.ckpt \\
         --set theta_ga=inf --out results/<run>-noga-from200
 
 `--set FIELD=VALUE` (repeatable) changes one of `runner.REPLAY_FIELDS`, the settings that keep
@@ -13,8 +13,9 @@ same checkpoint without changes, is its control (continuing a snapshot gives the
 run, `tests/jaxlcs/test_runner.py`).
 
 It writes `<out>/<name>.ckpt` (checkpointed every five minutes; the same command resumes it),
-`<out>/<name>_curves.npz` when done (the drivers' format, so `experiments.blocks`,
-`experiments.compare_trials` and `experiments.snapshots` read the folder as any run's), and
+`<out>/<name>_curves.npz` when done (the drivers' format, so `experiments.analysis.blocks`,
+`experiments.analysis.compare_trials` and `experiments.analysis.snapshots` read the folder as
+any run's), and
 `<out>/branch.json`: the source, the trial it branched at, the changes and the wall time. The
 curves hold the whole run, the source's trials before the branch included. `--snapshot-every K`
 keeps snapshots as the experiments' flag does, from the first multiple of K past the branch.
@@ -29,9 +30,9 @@ import math
 import sys
 from pathlib import Path
 
+from experiments.analysis.snapshots import SNAPSHOT_FILE
 from experiments.common import checkpoint_name, require_at_least, write_json
 from experiments.driver import save_curves
-from experiments.snapshots import SNAPSHOT_FILE
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import REPLAY_FIELDS, Run
 
@@ -138,7 +139,7 @@ def main(argv: list[str] | None = None) -> dict:
         type=int,
         metavar="K",
         help="also keep the branch's checkpoint at every K explore + exploit trials, in "
-        "<out>/snapshots/<name>.trial<N>.ckpt (for experiments.snapshots)",
+        "<out>/snapshots/<name>.trial<N>.ckpt (for experiments.analysis.snapshots)",
     )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)

@@ -1,8 +1,9 @@
 """What the GA's operators alone do to network structure: a no-selection baseline for the
 neurons, connectivity and rate columns of the paper's tables.
 
-    python -m experiments.neutral_structure results/grid_tcs-n1000/summary.json
-    python -m experiments.neutral_structure --net snn --max-hidden 8 --generations 7 14 28 60
+    python -m experiments.analysis.neutral_structure results/grid_tcs-n1000/summary.json
+    python -m experiments.analysis.neutral_structure --net snn --max-hidden 8 \\
+        --generations 7 14 28 60
 
 Each of `--lineages` lineages starts from a network as covering makes it (SPEC 2.8) and is copied
 and mutated (`jaxlcs.ga.mutate`: SPEC 3.2-3.5, the config's [A] readings) once per generation,

@@ -1,9 +1,9 @@
 """A run's learning curve as a table: per block of K exploit trials (and K probes), seed by seed,
 from its saved curves or from the checkpoint of a run that is still going or was stopped.
 
-    python -m experiments.blocks results/khepera-n3000-mlp --every 25
-    python -m experiments.blocks results/grid_tcs-paper-seed0:snn --every 250
-    python -m experiments.blocks results/khepera-n3000-mlp/mlp.ckpt --every 25 --within 11
+    python -m experiments.analysis.blocks results/khepera-n3000-mlp --every 25
+    python -m experiments.analysis.blocks results/grid_tcs-paper-seed0:snn --every 250
+    python -m experiments.analysis.blocks results/khepera-n3000-mlp/mlp.ckpt --every 25 --within 11
 
 Each argument is a results folder (`experiments.driver`'s layout), `FOLDER:NAME` for one of its
 configurations, or a `<name>.ckpt` / `<name>.final.ckpt` file. A folder's configuration is read
