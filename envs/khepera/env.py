@@ -372,10 +372,11 @@ class KheperaBumpInputsEnv(KheperaEnv):
     the last bump (1.0 each, else 0.0), shown from the observation the bump's step returns, where
     a TCS learner forms its next [M], for `hold` observations, then zeros until the next bump.
     [P]'s learner has no such inputs: after the 10 cm reverse its six inputs do not tell which
-    bumper fired (`experiments.bump_side`), and a turn after a bump helps only away from it
-    (`experiments.khepera.reference_report`'s bump-turn policies). Running the learner on this
-    env asks whether it can learn to answer bumps once it can tell their side. Physics, the first
-    six inputs and every `info` field are `KheperaEnv`'s for the same keys.
+    bumper fired (docs/findings.md, "What drives the Khepera robot"), and a turn after a bump
+    helps only away from it (`experiments.khepera.reference_report`'s bump-turn policies).
+    Running the learner on this env asks whether it can learn to answer bumps once it can tell
+    their side. Physics, the first six inputs and every `info` field are `KheperaEnv`'s for the
+    same keys.
 
     With `show=False` the bumpers stay out of the observation (the plain env's six inputs) and
     only the state tracks them: the same task as `KheperaEnv`, for diagnostics that need to know
