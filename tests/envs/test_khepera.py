@@ -78,6 +78,7 @@ def wrap(angle):
     return np.angle(np.exp(1j * np.asarray(angle)))
 
 
+@pytest.mark.slow
 def test_straight_drive_at_wheel_speed_with_heading_kept():
     headings = np.array([0.0, np.pi / 2, np.pi, -np.pi / 2])
     poses = np.array([[-0.7, -0.7, 0], [0.7, -0.7, 0], [0.7, 0.7, 0], [-0.7, 0.7, 0]])
@@ -107,6 +108,7 @@ def test_slip_perturbs_wheel_speeds_per_action():
     assert 0.2 < spread < 10
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("turn, sign", [(RIGHT, -1), (LEFT, +1)])
 def test_halving_one_wheel_turns_that_way(turn, sign):
     poses = np.array([[-0.7, -0.7, 0.0], [0.7, -0.7, 1.0], [0.7, 0.6, 2.0], [-0.7, 0.6, -2.0]])

@@ -71,6 +71,7 @@ def finished(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_snapshots_of_an_experiment_hold_its_first_trials(finished):
     snaps = finished / "snapshots"
     assert sorted(p.name for p in snaps.iterdir()) == ["mlp.trial4.ckpt", "mlp.trial8.ckpt"]
@@ -87,6 +88,7 @@ def test_snapshots_of_an_experiment_hold_its_first_trials(finished):
         grid_tcs.main([*TINY, "--out", str(finished.parent / "x"), "--snapshot-every", "0"])
 
 
+@pytest.mark.slow
 def test_blocks_of_a_finished_tcs_run_and_of_its_checkpoint(finished, tmp_path, capsys):
     out = finished
     capsys.readouterr()
@@ -114,6 +116,7 @@ def test_blocks_of_a_finished_tcs_run_and_of_its_checkpoint(finished, tmp_path, 
     np.testing.assert_equal(again["seeds"], got["seeds"])
 
 
+@pytest.mark.slow
 def test_blocks_of_a_running_folder_and_refusals(finished, tmp_path):
     """A folder that holds only a running configuration's `<name>.ckpt` is read from it."""
     (tmp_path / "mlp.ckpt").write_bytes((finished / "mlp.final.ckpt").read_bytes())

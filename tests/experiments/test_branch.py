@@ -14,6 +14,7 @@ def curves(path):
         return {k: f[k] for k in f.files}
 
 
+@pytest.mark.slow
 def test_a_branch_without_a_real_change_is_the_run_and_resumes(tcs_snapshot_run, tmp_path):
     snap = tcs_snapshot_run / "snapshots" / "mlp.trial4.ckpt"
     same = Run.load(snap).config.timeout  # a "change" to the value it has: the control
@@ -37,6 +38,7 @@ def test_a_branch_without_a_real_change_is_the_run_and_resumes(tcs_snapshot_run,
         branch.main([str(snap), "--set", "theta_ga=inf", "--out", str(out)])
 
 
+@pytest.mark.slow
 def test_no_ga_from_the_branch_point_keeps_the_networks(tcs_snapshot_run, tmp_path):
     snap = tcs_snapshot_run / "snapshots" / "mlp.trial4.ckpt"
     out = tmp_path / "noga"
@@ -73,6 +75,7 @@ def test_bad_changes_are_refused_naming_the_field(text, message):
         branch.parse_change(text)
 
 
+@pytest.mark.slow
 def test_out_of_range_values_and_missing_sources_are_refused(tcs_snapshot_run, tmp_path):
     snap = tcs_snapshot_run / "snapshots" / "mlp.trial4.ckpt"
     with pytest.raises(ValueError, match="phi must be"):

@@ -49,6 +49,7 @@ def _npz(path):
     return json.loads(arrays.pop("meta.json").tobytes()), arrays
 
 
+@pytest.mark.slow
 def test_each_seed_gets_its_record_in_the_test_folder(records):
     assert not (records.parent / "paper").exists()  # overrides never write beside the paper's
     for table, column in (("table1", "mlp"), ("qlearning", "step0.05")):
@@ -70,6 +71,7 @@ def test_each_seed_gets_its_record_in_the_test_folder(records):
     )
 
 
+@pytest.mark.slow
 def test_a_record_is_the_seeds_own_run_and_gives_its_table_columns(records):
     """Seed 1 of the campaign equals a Run of seed 1 alone at the same settings, and the Table
     columns from the record equal those `driver` computes from that Run's own results."""
@@ -83,6 +85,7 @@ def test_a_record_is_the_seeds_own_run_and_gives_its_table_columns(records):
     assert driver.summarise_config(rec)["metrics"] == driver.summarise_config(direct)["metrics"]
 
 
+@pytest.mark.slow
 def test_a_rerun_skips_finished_seeds_and_runs_only_the_new_ones(records, tmp_path, capsys):
     out = tmp_path / "paper-test"
     shutil.copytree(records, out)
@@ -96,6 +99,7 @@ def test_a_rerun_skips_finished_seeds_and_runs_only_the_new_ones(records, tmp_pa
     assert {p: p.stat().st_mtime_ns for p in before} == before
 
 
+@pytest.mark.slow
 def test_bad_targets_and_records_are_refused_by_name(records, tmp_path):
     with pytest.raises(ValueError, match=r"unknown table 'table9'.*table1/snn, table1/mlp"):
         campaign.main(["table9", *TINY])
@@ -178,6 +182,7 @@ def test_table3_step005_is_table2_snn():
     assert [c.name for c in cols] == ["table2/snn"]
 
 
+@pytest.mark.slow
 def test_a_paper_seed_record_is_well_under_2_mb(records, tmp_path):
     """A TCS grid record at the paper's 20000 trials (the most curves and the longest ones):
     10000 explore, exploit and probe trials each, 401 recordings of the population statistics
@@ -270,6 +275,7 @@ def _text(values) -> str:
     return f"{v.mean():.4g} ± {v.std(ddof=1):.3g} (n={v.size})"
 
 
+@pytest.mark.slow
 def test_tables_from_records_match_numbers_computed_from_the_arrays(fake_root, tmp_path):
     out, readme = tmp_path / "report", tmp_path / "README.md"
     readme.write_text("intro\n<!-- results:begin -->\nold table\n<!-- results:end -->\nafter\n")
@@ -338,6 +344,7 @@ def test_tables_from_records_match_numbers_computed_from_the_arrays(fake_root, t
     assert "| Table 2 | mlp | 0 | not run / 5687.5 |" in new
 
 
+@pytest.mark.slow
 def test_bad_records_and_readmes_are_refused_by_name(fake_root, tmp_path):
     readme = tmp_path / "README.md"
     readme.write_text("no markers here\n")

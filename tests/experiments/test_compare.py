@@ -22,6 +22,7 @@ def folders(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_compare_reads_both_runs_and_tests_seed_by_seed(folders, tmp_path, capsys):
     out = compare.main([str(folders / "n60"), str(folders / "n70"), "--json", str(tmp_path / "c")])
     text = capsys.readouterr().out
@@ -53,6 +54,7 @@ def test_compare_reads_both_runs_and_tests_seed_by_seed(folders, tmp_path, capsy
     assert json.loads((tmp_path / "c").read_text())["metrics"].keys() == out["metrics"].keys()
 
 
+@pytest.mark.slow
 def test_compare_of_a_run_with_itself_names_the_config_and_refuses_what_is_missing(
     folders, tmp_path, capsys
 ):
@@ -77,6 +79,7 @@ def test_compare_of_a_run_with_itself_names_the_config_and_refuses_what_is_missi
     assert ["probes", False, True] in out["differing_settings"]
 
 
+@pytest.mark.slow
 def test_a_stopped_run_compares_on_its_checkpoint(folders, tmp_path, capsys):
     config = grid_nxcsf.make_config("mlp", 60, 4)
     run = Run(grid_nxcsf.ENV, config, seeds=[0, 1], n_trials=40, record_every=2)

@@ -67,6 +67,7 @@ def test_mutation_scale_both_runs_each_reading_under_its_own_name(tmp_path, caps
     assert "mlp-mu (ours)" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_finished_result_for_other_settings_is_rerun_not_reused(tmp_path, capsys):
     out = tmp_path / "res"
     args = [*TINY, "--net", "mlp", "--out", str(out)]
@@ -78,6 +79,7 @@ def test_finished_result_for_other_settings_is_rerun_not_reused(tmp_path, capsys
     assert json.loads((out / "summary.json").read_text())["configs"]["mlp"]["config"]["N"] == 70
 
 
+@pytest.mark.slow
 def test_the_lif_kernel_choice_is_not_a_setting(tmp_path, capsys):
     # snn_kernel and its threads change how the rollout is computed, not its results: a result
     # and a checkpoint are reused across them, while a real setting still counts.

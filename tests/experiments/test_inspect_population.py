@@ -167,6 +167,7 @@ def test_random_profile_shares_and_covering_favours_general_networks():
     assert prof["everywhere_among_covered"] >= prof["everywhere"]
 
 
+@pytest.mark.slow
 def test_set_profile_reads_sets_and_parents_from_the_population(tmp_path, capsys):
     # The GA fires at every reinforcement (theta_ga = 0) but constructivism all but never
     # (psi <= 0.0005 at birth), so every classifier, and so every set and parent, has 2 hidden

@@ -23,6 +23,7 @@ def folders(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_merged_seeds_equal_one_batched_run(folders, capsys):
     out = folders / "merged"
     capsys.readouterr()
@@ -46,6 +47,7 @@ def test_merged_seeds_equal_one_batched_run(folders, capsys):
     assert insp is not None and "s0/mlp.final.ckpt (seed 0)" in insp.source
 
 
+@pytest.mark.slow
 def test_merge_refuses_what_does_not_join(folders, tmp_path):
     s0, s1 = str(folders / "s0"), str(folders / "s1")
     with pytest.raises(ValueError, match="seed 0 is in both"):
@@ -66,6 +68,7 @@ def test_merge_refuses_what_does_not_join(folders, tmp_path):
         merge.main([s0, str(other), "--out", str(tmp_path / "d")])
 
 
+@pytest.mark.slow
 def test_a_curve_one_folder_lacks_is_left_out_and_said(folders, tmp_path, capsys):
     """A folder run before a curve existed (e.g. the TCS drop curves) still merges."""
     old = tmp_path / "old"

@@ -99,6 +99,7 @@ def _by_hand(run: Run, seed_index: int, key: int) -> dict:
     return {"steps": steps, "formations": forms, "clipped_moves": clipped, "optimal": optimal}
 
 
+@pytest.mark.slow
 def test_replay_matches_the_probe_stepped_by_hand(ckpt):
     run = Run.load(ckpt)
     for si in range(2):
@@ -109,6 +110,7 @@ def test_replay_matches_the_probe_stepped_by_hand(ckpt):
             )
 
 
+@pytest.mark.slow
 def test_main_reports_frozen_recorded_and_followed_figures(ckpt, tmp_path, capsys):
     before = ckpt.read_bytes()
     out = tmp_path / "report.json"
@@ -130,6 +132,7 @@ def test_main_reports_frozen_recorded_and_followed_figures(ckpt, tmp_path, capsy
     assert "frozen policy over 3 replayed probes" in text and "2 more trials" in text
 
 
+@pytest.mark.slow
 def test_bad_arguments_raise(tmp_path, ckpt):
     with pytest.raises(ValueError, match="--probes"):
         probe_policy.main([str(ckpt), "--probes", "0"])
@@ -144,6 +147,7 @@ def test_bad_arguments_raise(tmp_path, ckpt):
         probe_policy.main([str(tmp_path / "noprobes.ckpt")])
 
 
+@pytest.mark.slow
 def test_follow_extends_a_finished_run_past_its_end(ckpt):
     run = Run.load(ckpt)
     assert (run.trials_done >= run.total_trials).all()  # the fixture's run is finished

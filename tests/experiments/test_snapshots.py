@@ -11,6 +11,7 @@ from experiments.analysis import blocks, snapshots
 from jaxlcs import tcs
 
 
+@pytest.mark.slow
 def test_windows_decompose_the_formations_of_each_exploit_trial(tcs_snapshot_run):
     got = snapshots.main([str(tcs_snapshot_run)])
     assert got["name"] == "mlp"
@@ -42,6 +43,7 @@ def test_windows_decompose_the_formations_of_each_exploit_trial(tcs_snapshot_run
     assert {k: rows[-1][k] for k in blocks.STATE_COLUMNS} == pytest.approx(final_stats)
 
 
+@pytest.mark.slow
 def test_refusals(tcs_snapshot_run, tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         snapshots.main([str(tmp_path / "none")])

@@ -21,6 +21,7 @@ def _summary(out):
     return json.loads((out / "summary.json").read_text())
 
 
+@pytest.mark.slow
 def test_grid_tcs_tiny_writes_results_with_formations_and_skips(tmp_path, capsys):
     out = tmp_path / "tcs"
     grid_tcs.main([*TINY, "--net", "snn", "--time-base", "both", "--out", str(out)])
@@ -56,6 +57,7 @@ def test_grid_tcs_resumes_an_interrupted_configuration(tmp_path, capsys):
     assert _summary(out)["configs"]["mlp"]["seeds"] == [0, 1]
 
 
+@pytest.mark.slow
 def test_grid_tcs_phi_is_an_ablation_in_the_settings(tmp_path, capsys):
     out = tmp_path / "tcs"
     one = ["--trials", "2", "--N", "60", "--seeds", "1", "--max-hidden", "2", "--no-progress"]
@@ -111,6 +113,7 @@ def test_small_step_tiny_run(tmp_path):
     assert set(_summary(out)["configs"]) == {"step0.05", "step0.005"}
 
 
+@pytest.mark.slow
 def test_mountain_car_tiny_has_no_probes(tmp_path, capsys):
     out = tmp_path / "mc"
     mountain_car.main([*TINY, "--out", str(out), "--policy-starts", "1", "--snn-input", "both"])

@@ -43,7 +43,15 @@ def _assert_trees_equal(a, b):
         np.testing.assert_array_equal(x, y)
 
 
-@pytest.mark.parametrize("net, tcs", [("snn", False), ("mlp", False), ("snn", True)])
+# The default suite keeps the MLP case; the spiking ones are slow (CI runs them).
+@pytest.mark.parametrize(
+    "net, tcs",
+    [
+        pytest.param("snn", False, marks=pytest.mark.slow),
+        ("mlp", False),
+        pytest.param("snn", True, marks=pytest.mark.slow),
+    ],
+)
 def test_seed_alone_equals_seed_in_batch_and_repeats(net, tcs):
     # TCS reinforces once per action set, not per step: a lower theta_GA lets the GA fire here.
     cfg = _cfg(net, tcs=tcs, theta_ga=5.0 if tcs else 50.0)
@@ -135,6 +143,7 @@ def test_periodic_checkpoints_print_a_line_without_a_progress_bar(tmp_path, caps
     assert capsys.readouterr().out == ""
 
 
+@pytest.mark.slow
 def test_snapshots_hold_the_run_after_every_k_trials_and_change_nothing(tmp_path):
     cfg = _cfg("snn", tcs=True, theta_ga=5.0)
     plain = _run(cfg, [4], 6)
@@ -438,7 +447,7 @@ def _random_policy_mean_steps(n_starts: int = 2000) -> float:
     return float(random_policy_steps("gridworld", 200, n_starts).mean())
 
 
-@pytest.mark.parametrize("net", ["snn", "mlp"])
+@pytest.mark.parametrize("net", [pytest.param("snn", marks=pytest.mark.slow), "mlp"])
 def test_learns_on_the_grid(net):
     # Threshold from measurement: a random policy needs about 185 moves (cap 200); this run
     # (N = 200, 100 explore + exploit trials, seed 0) measured 33.8 (SNN) and 57.7 (MLP) moves
@@ -452,6 +461,7 @@ def test_learns_on_the_grid(net):
     assert late < 0.5 * random_mean, (late, random_mean)
 
 
+@pytest.mark.slow
 def test_tcs_learns_on_the_grid():
     # Threshold from measurement: SNN-TCS, N = 200, 100 explore + exploit trials measured 31.2,
     # 25.9 and 60.3 moves (2.15, 2.15, 4.45 [M] formations) over the last 20 exploit trials for
@@ -469,7 +479,7 @@ def test_tcs_learns_on_the_grid():
     assert float(np.mean(formations[-20:])) < float(np.mean(formations[:10]))
 
 
-@pytest.mark.parametrize("tcs_on", [False, True])
+@pytest.mark.parametrize("tcs_on", [False, pytest.param(True, marks=pytest.mark.slow)])
 def test_parents_picked_after_the_device_loop_equal_the_steps(tcs_on):
     # Run.advance picks the GA parents once, from the last step's draws; `k.step` picks them at
     # every step. Stepped one call per step until GA events, both give the same parents.

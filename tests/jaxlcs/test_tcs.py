@@ -403,6 +403,7 @@ def test_non_tcs_config_leaves_tcs_fields_idle():
     assert int(out.reason) == -1 and not bool(s.chain)
 
 
+@pytest.mark.slow
 def test_mountain_car_tcs_reaches_the_goal_far_more_often_than_random():
     # Measured (env alone, 2000 starts, cap 1000): a random policy takes 798 steps on average
     # and 78% of its trials hit the cap; always pushing right, 334 and 30%. SNN-TCS with N = 150
