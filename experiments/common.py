@@ -15,6 +15,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from jaxlcs.config import EXPLORE_SELECTIONS, XCSFConfig
 from jaxlcs.runner import read_checkpoint  # noqa: F401 - re-exported for the scripts
 
 VERSIONED = ("jaxlib", "numpy", "flax", "mujoco", "mujoco-mjx")
@@ -139,8 +140,9 @@ def mean_std_text(values: Sequence[float]) -> str:
 class Reading:
     """An [A] choice of SPEC that an experiment can run side by side: each option maps to the
     suffix its configurations' names get ("" for the default) and the XCSFConfig overrides.
-    `tcs_only`: offered by the TCS scripts only (it changes nothing without TCS); `snn_only`:
-    applied to spiking configurations only (it changes nothing in an MLP)."""
+    `tcs_only`: offered by the TCS scripts only (it changes nothing without TCS); `xcs_only`:
+    offered by the scripts without TCS only (TCS does not use it); `snn_only`: applied to
+    spiking configurations only (it changes nothing in an MLP)."""
 
     flag: str
     default: str
@@ -148,6 +150,25 @@ class Reading:
     help: str
     tcs_only: bool = False
     snn_only: bool = False
+    xcs_only: bool = False
+
+
+def _explore_reading() -> Reading:
+    """SPEC 1.6 [A]: the explore action of the multistep loop (`XCSFConfig.explore_selection`);
+    the config's default gets the empty suffix."""
+    default = XCSFConfig.explore_selection
+    options = {
+        o: ("", {}) if o == default else (f"-explore{o}", {"explore_selection": o})
+        for o in EXPLORE_SELECTIONS
+    }
+    return Reading(
+        "--explore",
+        default,
+        options,
+        f"explore action (SPEC 1.6 [A]): {default} (default), "
+        f"{', '.join(o for o in EXPLORE_SELECTIONS if o != default)}; TCS keeps its roulette",
+        xcs_only=True,
+    )
 
 
 READINGS = {
@@ -202,6 +223,7 @@ READINGS = {
         "(default), current: the input values drive it directly (an ablation)",
         snn_only=True,
     ),
+    "explore_selection": _explore_reading(),
 }
 
 
@@ -210,7 +232,7 @@ def add_reading_options(ap: argparse.ArgumentParser, tcs: bool = False) -> None:
     'both' (run every option side by side; a non-default option's configurations get its
     suffix)."""
     for dest, r in READINGS.items():
-        if r.tcs_only and not tcs:
+        if (r.tcs_only and not tcs) or (r.xcs_only and tcs):
             continue
         suffixes = ", ".join(f"{k}: '<name>{v[0]}'" for k, v in r.options.items())
         ap.add_argument(

@@ -9,6 +9,7 @@ import pytest
 
 from envs.gridworld import GridParams
 from experiments import driver, grid_nxcsf
+from jaxlcs.config import XCSFConfig
 
 TINY = ["--trials", "4", "--N", "60", "--seeds", "2", "--max-hidden", "4", "--no-progress"]
 
@@ -157,6 +158,21 @@ def test_reading_options_combine_into_named_configurations():
         assert changed == set(overrides)
     defaults = ap.parse_args([])
     assert grid_nxcsf.reading_variants(defaults) == [("", {})]
+
+
+def test_explore_reading_is_offered_without_tcs_only():
+    """--explore both: the default explore selection under the bare name, the other under its
+    suffix with only explore_selection changed; the TCS scripts (tcs=True) do not offer it."""
+    ap = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
+    grid_nxcsf.add_reading_options(ap)
+    variants = dict(grid_nxcsf.reading_variants(ap.parse_args(["--explore", "both"])))
+    default = XCSFConfig.explore_selection
+    other = ({"roulette", "uniform"} - {default}).pop()
+    assert variants == {"": {}, f"-explore{other}": {"explore_selection": other}}
+    tcs_ap = grid_nxcsf.experiment_parser(None, "q", "p", population=True)
+    grid_nxcsf.add_reading_options(tcs_ap, tcs=True)
+    with pytest.raises(SystemExit):
+        tcs_ap.parse_args(["--explore", "uniform"])
 
 
 def _two_specs() -> list:
