@@ -7,8 +7,10 @@
 Each case runs in a child process per engine: this checkout's, and the baseline commit's from a
 git worktree (made once, detached, under results/bench_speed/). Both children build a `Run` on
 the grid world, prefill its population with N random classifiers as covering draws them (what
-`experiments.bench_engine.prefill` does in both engines: the steady state without the ~20
-steps per classifier covering takes to fill it), step until `--warmup` steps, then time blocks
+the benchmark engine's `prefill` does in both engines; each child imports it from its own
+checkout, `experiments.bench.engine` or, in commits from before issue 40's layout such as the
+default baseline, `experiments.bench_engine`: the steady state without the ~20 steps per
+classifier covering takes to fill it), step until `--warmup` steps, then time blocks
 of `--seconds` of `Run.advance` (GA included). The engines alternate, round by round, so that
 load from other processes hits both alike; a case's ratio is the median over rounds of the
 per-round ratio. `xcsf` (pip xcsf: one thread, condition rule_neural, NLMS prediction, as
@@ -51,15 +53,15 @@ CASES = {
 }
 QUICK = ["snn N=20000 S=1", "mlp N=20000 S=1"]
 
-# The child: only APIs both engines have (Run, bench_engine.prefill, XCSFConfig).
+# The child: only APIs both engines have (Run, the benchmark engine's prefill, XCSFConfig).
 CHILD = r"""
-import json, resource, sys, time
+import importlib, json, resource, sys, time
 import jax
 from jaxlcs.config import XCSFConfig
 from jaxlcs.runner import Run
-from experiments.bench_engine import prefill
 
 case = json.loads(sys.argv[1])
+prefill = importlib.import_module(case["engine_module"]).prefill
 compiles = [0]
 def listen(event, duration, **kw):
     if "backend_compile" in event:
@@ -88,9 +90,9 @@ print("RESULT " + json.dumps({
 """
 
 XCSF_CHILD = r"""
-import json, sys, time
-from experiments.bench_engine import XcsfCase
+import importlib, json, sys, time
 case = json.loads(sys.argv[1])
+XcsfCase = importlib.import_module(case["engine_module"]).XcsfCase
 c = XcsfCase(case["N"])
 c.warm_up(case["warmup_trials"])
 rates = []
@@ -120,6 +122,16 @@ def baseline_tree(commit: str) -> Path:
     return path
 
 
+def engine_module(root: Path) -> str:
+    """The benchmark engine's module in the checkout at `root`: `experiments.bench.engine`, or
+    `experiments.bench_engine` in commits from before issue 40 moved it (the default baseline)."""
+    if (root / "experiments" / "bench" / "engine.py").is_file():
+        return "experiments.bench.engine"
+    if (root / "experiments" / "bench_engine.py").is_file():
+        return "experiments.bench_engine"
+    raise FileNotFoundError(f"{root} has no experiments/bench/engine.py or bench_engine.py")
+
+
 def child(root: Path, code: str, case: dict, timeout: float = 900) -> dict:
     """Run `code` with `root` first on the path (that engine's packages); its RESULT line."""
     env = {**os.environ, "PYTHONPATH": str(root)}
@@ -141,6 +153,7 @@ def bench(args) -> dict:
     names = QUICK if args.quick else list(CASES)
     base = baseline_tree(args.baseline)
     engines = {"head": ROOT, "baseline": base}
+    modules = {e: engine_module(root) for e, root in engines.items()}
     results: dict = {}
     for name in names:
         fields, seeds = CASES[name]
@@ -155,7 +168,7 @@ def bench(args) -> dict:
         for r in range(args.rounds):
             for engine, root in engines.items():
                 print(f"{name}: round {r + 1} {engine}", flush=True)
-                runs[engine].append(child(root, CHILD, case))
+                runs[engine].append(child(root, CHILD, {**case, "engine_module": modules[engine]}))
         per_round = [
             float(np.median(h["rates"]) / np.median(b["rates"]))
             for h, b in zip(runs["head"], runs["baseline"], strict=True)
@@ -175,6 +188,7 @@ def bench(args) -> dict:
         }
     if not args.quick and not args.no_xcsf:
         xcase = {"N": 2000, "warmup_trials": 20, "blocks": args.blocks, "seconds": args.seconds}
+        xcase["engine_module"] = modules["head"]
         x = [child(ROOT, XCSF_CHILD, xcase) for _ in range(args.rounds)]
         xrate = float(np.median([np.median(r["rates"]) for r in x]))
         results["xcsf N=2000 S=1"] = {"head_steps_per_s": xrate, "runs": x}

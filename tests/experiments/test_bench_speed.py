@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib.util
+
 import pytest
 
 from experiments.bench import speed
@@ -55,3 +57,37 @@ def test_write_doc_replaces_only_its_section(tmp_path, monkeypatch):
 def test_non_positive_settings_are_refused(flag):
     with pytest.raises(ValueError, match=flag):
         speed.main([flag, "0"])
+
+
+def test_engine_module_follows_each_checkout_layout(tmp_path):
+    assert importlib.util.find_spec(speed.engine_module(speed.ROOT)) is not None
+    old = tmp_path / "old"
+    (old / "experiments").mkdir(parents=True)
+    (old / "experiments" / "bench_engine.py").write_text("")  # the layout of 467ca6c
+    assert speed.engine_module(old) == "experiments.bench_engine"
+    (old / "experiments" / "bench").mkdir()
+    (old / "experiments" / "bench" / "engine.py").write_text("")  # issue 40's layout
+    assert speed.engine_module(old) == "experiments.bench.engine"
+    with pytest.raises(FileNotFoundError, match="bench_engine"):
+        speed.engine_module(tmp_path)
+
+
+TINY_CASE = {
+    "config": {"net": "mlp", "N": 60, "max_hidden": 4},
+    "seeds": 1,
+    "warmup": 2,
+    "blocks": 1,
+    "seconds": 0.05,
+}
+
+
+@pytest.mark.slow
+def test_child_runs_this_engine_and_the_baseline_where_its_worktree_is():
+    roots = [speed.ROOT]
+    base = speed.OUT_DIR / "baseline-467ca6c"  # made by a full run; absent from a fresh clone
+    if (base / "jaxlcs").is_dir():
+        roots.append(base)
+    for root in roots:
+        case = {**TINY_CASE, "engine_module": speed.engine_module(root)}
+        result = speed.child(root, speed.CHILD, case, timeout=300)
+        assert result["rates"][0] > 0 and result["steps"] >= 2, root
