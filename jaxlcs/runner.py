@@ -415,8 +415,19 @@ def _check_replay_env(saved: str, env_name: str, params) -> None:
 
 
 # What a checkpoint's unpickler may build: numpy/jax/flax objects, jaxlcs's and envs' dataclasses
-# and a few builtin containers; anything else (os.system, say) is refused.
-_SAFE_MODULES = ("numpy", "jax", "jaxlib", "flax", "jaxlcs", "envs", "collections", "ml_dtypes")
+# (with MJX's state dataclasses, in a Khepera run's env state) and a few builtin containers;
+# anything else (os.system, say) is refused. Each entry names a package and everything under it.
+_SAFE_MODULES = (
+    "numpy",
+    "jax",
+    "jaxlib",
+    "flax",
+    "jaxlcs",
+    "envs",
+    "collections",
+    "ml_dtypes",
+    "mujoco.mjx",
+)
 _SAFE_BUILTINS = frozenset(
     "bool int float complex str bytes bytearray tuple list dict set frozenset slice range".split()
 )
@@ -428,10 +439,8 @@ class _SafeUnpickler(pickle.Unpickler):
         self.allow = _SAFE_MODULES + tuple(allow)
 
     def find_class(self, module: str, name: str):
-        root = module.split(".")[0]
         ok = (
-            root in self.allow
-            or module in self.allow
+            any(module == m or module.startswith(m + ".") for m in self.allow)
             or (module == "builtins" and name in _SAFE_BUILTINS)
             or (module, name)
             in {("copyreg", "_reconstructor"), ("_codecs", "encode"), ("types", "SimpleNamespace")}
