@@ -7,7 +7,7 @@ XLA runs each call of a jitted kernel on one core. `Run(devices=D)` splits the S
 devices (`shard_map` over the seed axis), and on CPU each device is a core: this script starts
 JAX with `--devices` CPU devices (default: every core; it sets `jax_num_cpu_devices` before
 anything else touches JAX) and times, for each case, the same prefilled population
-(`experiments.bench_engine.EngineCase`) on 1 device and on D, in alternating blocks so that load
+(`experiments.bench.engine.EngineCase`) on 1 device and on D, in alternating blocks so that load
 from other processes hits both alike. Figures: env steps x seeds per second (median over
 rounds), the median of the per-round ratios D / 1, and the step kernel's share of the time.
 Results go to results/bench_devices/ with the machine, the load and the command.
@@ -64,7 +64,7 @@ def _parse(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> dict:
     args = _parse(argv)
     jax.config.update("jax_num_cpu_devices", args.devices)  # before any JAX operation
-    from experiments.bench_engine import EngineCase, run_rounds
+    from experiments.bench.engine import EngineCase, run_rounds
     from experiments.common import format_table, machine_info, write_json
 
     load_before = os.getloadavg()

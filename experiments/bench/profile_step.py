@@ -3,7 +3,7 @@
     python -m experiments.bench.profile_step                    # SNN, N = 20000, one seed
     python -m experiments.bench.profile_step --net mlp --N 2000 --top 20
 
-The run is `experiments.bench_engine`'s (grid world, the population prefilled with N random
+The run is `experiments.bench.engine`'s (grid world, the population prefilled with N random
 classifiers, no probes); after a warm-up it is traced for `--seconds` and every op the XLA:CPU
 runtime executed is summed by name over the trace (its threads together): microseconds per env
 step, calls per step, microseconds per call. Ops inside a loop are counted per round, and a
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import jax
 
-from experiments.bench_engine import EngineCase
+from experiments.bench.engine import EngineCase
 from experiments.common import machine_info, write_json
 
 

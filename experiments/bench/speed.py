@@ -14,7 +14,7 @@ classifier covering takes to fill it), step until `--warmup` steps, then time bl
 of `--seconds` of `Run.advance` (GA included). The engines alternate, round by round, so that
 load from other processes hits both alike; a case's ratio is the median over rounds of the
 per-round ratio. `xcsf` (pip xcsf: one thread, condition rule_neural, NLMS prediction, as
-`experiments.bench_engine.make_xcsf` sets it up) runs one explore + exploit pair per block on a
+`experiments.bench.engine.make_xcsf` sets it up) runs one explore + exploit pair per block on a
 numpy copy of the grid.
 
 Figures: env steps per second (steps x seeds / wall seconds), compile seconds of the first step,

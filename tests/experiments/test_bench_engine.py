@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from experiments import bench_engine
+from experiments.bench import engine
 
 TINY = {
     "engine": [("mlp", 60, 2)],
@@ -20,7 +20,7 @@ TINY = {
 
 
 def test_numpy_grid_world_follows_the_rules():
-    env = bench_engine.GridWorldNp(seed=0)
+    env = engine.GridWorldNp(seed=0)
     for _ in range(20):
         obs = env.reset()
         assert env._pos().sum() <= env.goal + env.tol
@@ -46,20 +46,20 @@ def test_memory_fit_splits_fixed_and_per_seed():
         {"S": 1, "baseline_mb": 100.0, "peak_mb": 160.0},
         {"S": 4, "baseline_mb": 100.0, "peak_mb": 190.0},
     ]
-    fit = bench_engine.memory_fit(memory)
+    fit = engine.memory_fit(memory)
     assert fit["per_seed_mb"] == pytest.approx(10.0)
     assert fit["fixed_mb"] == pytest.approx(50.0)
 
 
 @pytest.mark.slow
 def test_tiny_profile_runs_and_writes_json(tmp_path, capsys):
-    result = bench_engine.bench(TINY, "test", with_xcsf=bench_engine.xcsf_check(60) is None)
-    bench_engine.report(result)
-    path = bench_engine.save(result, tmp_path)
+    result = engine.bench(TINY, "test", with_xcsf=engine.xcsf_check(60) is None)
+    engine.report(result)
+    path = engine.save(result, tmp_path)
     saved = json.loads(path.read_text())
-    (engine,) = saved["engine"]
-    assert engine["S"] == 2 and engine["env_steps_per_s"] > 0 and len(engine["blocks"]) == 2
-    assert 0 <= engine["host_share"] <= 1
+    (case,) = saved["engine"]
+    assert case["S"] == 2 and case["env_steps_per_s"] > 0 and len(case["blocks"]) == 2
+    assert 0 <= case["host_share"] <= 1
     assert [m["S"] for m in saved["memory"]] == [1, 2]
     assert all("error" not in m for m in saved["memory"]), saved["memory"]
     assert saved["rollout"][0]["N"] == 64

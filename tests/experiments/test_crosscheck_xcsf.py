@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from experiments import crosscheck_xcsf as cx
+from experiments.analysis import crosscheck_xcsf as cx
 
 pytest.importorskip("xcsf")
 

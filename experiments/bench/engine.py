@@ -1,7 +1,7 @@
 """Benchmark of the whole N-XCSF engine on the grid world, next to the `xcsf` package.
 
-    python -m experiments.bench_engine --quick   # three engine configurations, a few minutes
-    python -m experiments.bench_engine           # all twelve, about a quarter of an hour
+    python -m experiments.bench.engine --quick   # three engine configurations, a few minutes
+    python -m experiments.bench.engine           # all twelve, about a quarter of an hour
 
 What it measures, all in one run on this machine:
 
@@ -427,7 +427,7 @@ class XcsfCase:
 def xcsf_check(n: int) -> str | None:
     """Host side: build xcsf and run one trial in a subprocess (xcsf's C code exits the process on
     a bad setting); None if that worked, else why not."""
-    code = f"from experiments.bench_engine import XcsfCase; XcsfCase({n}).trial(); print('ok')"
+    code = f"from experiments.bench.engine import XcsfCase; XcsfCase({n}).trial(); print('ok')"
     try:
         p = subprocess.run(
             [sys.executable, "-c", code], capture_output=True, text=True, timeout=600
@@ -579,7 +579,7 @@ def memory_fit(memory: list[dict]) -> dict | None:
 
 def bench_memory(n_seeds: int, n: int, steps: int) -> dict:
     """Run `memory_child` in a fresh interpreter and return its figures (or the error)."""
-    cmd = [sys.executable, "-m", "experiments.bench_engine", "--memory-child", str(n_seeds)]
+    cmd = [sys.executable, "-m", "experiments.bench.engine", "--memory-child", str(n_seeds)]
     cmd += ["--memory-n", str(n), "--memory-steps", str(steps)]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
@@ -863,7 +863,7 @@ def main(argv: list[str] | None = None) -> dict:
         print(json.dumps(memory_child(args.memory_child, args.memory_n, args.memory_steps)))
         return {}
     command = " ".join(
-        ["python -m experiments.bench_engine", *(sys.argv[1:] if argv is None else argv)]
+        ["python -m experiments.bench.engine", *(sys.argv[1:] if argv is None else argv)]
     )
     result = bench(PROFILES["quick" if args.quick else "full"], command, not args.no_xcsf)
     path = save(result, args.out)

@@ -1,15 +1,15 @@
 """jaxlcs's MLP N-XCSF beside the `xcsf` C library's rule_neural on the same grid world (issue 38).
 
-    python -m experiments.crosscheck_xcsf                       # N = 1000, 2000 trials, 5 seeds
-    python -m experiments.crosscheck_xcsf --set explore_selection=advocated
-    python -m experiments.crosscheck_xcsf --learner xcsf        # only xcsf's side (cached)
+    python -m experiments.analysis.crosscheck_xcsf                 # N = 1000, 2000 trials, 5 seeds
+    python -m experiments.analysis.crosscheck_xcsf --set explore_selection=roulette
+    python -m experiments.analysis.crosscheck_xcsf --learner xcsf  # only xcsf's side (cached)
 
 Both learners run `--trials` explore + exploit trials (alternating, explore first, no probes) per
 seed on the noisy continuous grid (`envs.gridworld` defaults; xcsf on its numpy copy
-`experiments.bench_engine.GridWorldNp`) at population size `--N`, with the paper's parameters
+`experiments.bench.engine.GridWorldNp`) at population size `--N`, with the paper's parameters
 where both have them: jaxlcs's `experiments.grid_nxcsf.make_config("mlp", N, max_hidden)` plus the
 `--set FIELD=VALUE` XCSFConfig overrides (the readings under test); xcsf's
-`experiments.bench_engine.make_xcsf` (NLMS linear prediction, 1 initial hidden neuron, at most
+`experiments.bench.engine.make_xcsf` (NLMS linear prediction, 1 initial hidden neuron, at most
 16, no crossover, no subsumption, N random classifiers at the start) with p_explore = 1 (every
 explore action uniform among the actions of [M]).
 
@@ -91,12 +91,12 @@ def final_steps(steps: np.ndarray) -> np.ndarray:
 
 
 def fill_random(run, seed: int) -> None:
-    """Give every seed of `run` N random classifiers (`experiments.bench_engine.prefill`: as
+    """Give every seed of `run` N random classifiers (`experiments.bench.engine.prefill`: as
     covering draws them, numerosity 1, the config's initial error and fitness) with GA stamps
     ts = 0, as xcsf's pop_init starts its population."""
     import jax
 
-    from experiments.bench_engine import prefill
+    from experiments.bench.engine import prefill
 
     prefill(run, jax.random.PRNGKey(seed))
     pop = run.state.pop
@@ -128,7 +128,7 @@ def run_jaxlcs(
 
 def run_xcsf_seed(n: int, seed: int, trials: int) -> tuple[np.ndarray, np.ndarray, int]:
     """One xcsf run: exploit steps and goals [E], and the final number of macroclassifiers."""
-    from experiments.bench_engine import GridWorldNp, make_xcsf
+    from experiments.bench.engine import GridWorldNp, make_xcsf
 
     xcs = make_xcsf(n, seed)
     xcs.set_params(p_explore=1.0)  # explore: always pa_rand_action (uniform over [M]'s actions)
@@ -262,7 +262,7 @@ def main(argv: list[str] | None = None) -> dict:
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="an XCSFConfig override for jaxlcs (repeatable), e.g. explore_selection=advocated",
+        help="an XCSFConfig override for jaxlcs (repeatable), e.g. explore_selection=roulette",
     )
     ap.add_argument(
         "--init",
@@ -306,8 +306,10 @@ def main(argv: list[str] | None = None) -> dict:
         "overrides": overrides,
         "init": args.init,
         "jaxlcs_config": dataclasses.asdict(config),
-        "xcsf_settings": "experiments.bench_engine.make_xcsf + p_explore = 1",
-        "command": "python -m experiments.crosscheck_xcsf " + " ".join(argv or sys.argv[1:]),
+        "xcsf_settings": "experiments.bench.engine.make_xcsf + p_explore = 1",
+        "command": " ".join(
+            ["python -m experiments.analysis.crosscheck_xcsf", *(argv or sys.argv[1:])]
+        ),
         "machine": machine_info(),
     }
     cache = args.out / "_xcsf" / f"N{args.N}-T{args.trials}-S{args.seeds}-F{args.first_seed}.npz"
