@@ -50,11 +50,15 @@ def known() -> tuple[str, ...]:
     return tuple(sorted(REGISTRY))
 
 
-def make(name: str) -> tuple[Environment, Any]:
-    """Host side: `(env, default_params)` for a registered name; the params are validated."""
+def _factory(name: str) -> Callable[[], Environment]:
     if name not in REGISTRY:
         raise ValueError(f"unknown environment {name!r}; known: {', '.join(known())}")
-    env = REGISTRY[name]()
+    return REGISTRY[name]
+
+
+def make(name: str) -> tuple[Environment, Any]:
+    """Host side: `(env, default_params)` for a registered name; the params are validated."""
+    env = _factory(name)()
     return env, env.default_params
 
 
@@ -65,11 +69,9 @@ def shared(name: str) -> Environment:
     """Host side: one env object per registered name and factory, built on first use and reused
     (learners cache their compiled kernels by env object, so runs on a name share them). A
     factory replaced in `REGISTRY` gives a new object, so its runs compile afresh."""
-    if name not in REGISTRY:
-        raise ValueError(f"unknown environment {name!r}; known: {', '.join(known())}")
-    key = (name, REGISTRY[name])
+    key = (name, _factory(name))
     if key not in _SHARED:
-        _SHARED[key] = REGISTRY[name]()
+        _SHARED[key] = key[1]()
     return _SHARED[key]
 
 

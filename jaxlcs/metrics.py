@@ -191,6 +191,14 @@ def optimal_probes(
     )
 
 
+def final_mean(curves) -> np.ndarray:
+    """[S, T] per-trial values -> [S] the mean of each seed's last 10% of trials (at least one):
+    the paper's "final" figure, as the tables compute it."""
+    a = np.asarray(curves, float)
+    k = max(1, a.shape[1] // 10)
+    return a[:, -k:].mean(axis=1)
+
+
 def stabilised_text(n_stable: int, n_seeds: int) -> str:
     """The table's wording for how many seeds count toward a stability mean."""
     return f"{n_stable} of {n_seeds} seeds stabilised"

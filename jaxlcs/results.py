@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxlcs import metrics
+
 FORMAT = "jaxlcs.results"
 VERSION = 1
 _META = "meta.json"
@@ -194,11 +196,10 @@ class Results:
         """The final population statistics, {stat: [S]}."""
         return {k[6:]: v for k, v in self.scalars.items() if k.startswith("final_")}
 
-    def final_mean(self, curve: str = "exploit_steps", fraction: float = 0.1) -> np.ndarray:
-        """[S]: the mean of a curve over its last `fraction` of trials (the paper's 'final')."""
-        a = np.asarray(self.curves[curve], float)
-        k = max(1, int(round(a.shape[1] * fraction)))
-        return a[:, -k:].mean(axis=1)
+    def final_mean(self, curve: str = "exploit_steps") -> np.ndarray:
+        """[S]: the mean of a curve over its last 10% of trials (`metrics.final_mean`, the
+        paper's 'final', as the tables take it)."""
+        return metrics.final_mean(self.curves[curve])
 
     def seed(self, seed: int) -> Results:
         """One seed's results (by seed number), as a Results of S = 1."""

@@ -83,8 +83,7 @@ def block_means(steps: np.ndarray, block: int) -> np.ndarray:
 
 def final_steps(steps: np.ndarray) -> np.ndarray:
     """[S, E] exploit steps -> [S] the mean of each seed's last 10% of exploit trials."""
-    k = max(1, steps.shape[1] // 10)
-    return steps[:, -k:].mean(axis=1)
+    return metrics.final_mean(steps)
 
 
 # ------------------------------------------------------------------------------ the learners
