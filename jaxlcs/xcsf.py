@@ -126,6 +126,7 @@ def population_high(pop: Population, x: jax.Array, config: XCSFConfig) -> jax.Ar
     ps = patterns.for_config(config, n_inputs)
     p, certain = patterns.pattern_of(ps, x)
     looked_up = patterns.decode(jnp.take(pop.cache["table"], p, axis=1))
+
     # The fallback builds its fresh membranes inside its loop, from the loop's round counter (a
     # float32 0): built outside, they would be filled at every step; a body that did not
     # depend on its carry would be hoisted out of the loop by XLA, and run at every step.
