@@ -8,7 +8,7 @@ from pathlib import Path
 
 from jaxlcs.config import XCSFConfig
 from jaxlcs.results import Results
-from jaxlcs.runner import Run
+from jaxlcs.runner import Run, resolve_env
 
 
 def train(
@@ -47,7 +47,7 @@ def train(
         raise ValueError("seeds must be a positive count or a non-empty list of seeds")
     run = None
     if checkpoint is not None and Path(checkpoint).exists():
-        run = Run.load(checkpoint, env=None if isinstance(env, str) else _env_object(env))
+        run = Run.load(checkpoint, env=None if isinstance(env, str) else resolve_env(env)[1])
         want = (run.config, run.seeds, run.n_trials)
         if want != (config, seeds, trials):
             raise ValueError(
@@ -58,9 +58,3 @@ def train(
         run = Run(env, config, seeds, trials, record_every, probes, env_params, devices)
     run.run(progress=progress, checkpoint=checkpoint)
     return Results.from_run(run, population=population)
-
-
-def _env_object(env):
-    from jaxlcs.runner import resolve_env
-
-    return resolve_env(env)[1]
