@@ -93,6 +93,11 @@ class XCSFConfig:
     # as many as XLA's CPU thread pool has (one per core), 1 = one. The results do not depend on
     # it (each classifier is computed alone).
     snn_kernel_threads: int = 0
+    # Which code runs the set updates (xcsf.update_set: NLMS, error, action-set size, fitness):
+    # "auto" the native CPU kernel (jaxlcs.native) where it builds, which computes only the
+    # set's members, else XLA's elementwise update over every row; "native"; "xla". The same
+    # results bit for bit.
+    update_kernel: str = "auto"
     # The step evaluates the networks from a per-classifier cache filled at birth
     # (Population.cache): fresh-membrane spiking classifiers (no TCS) by pattern tables
     # (jaxlcs.patterns), the MLP from its enabled weights. The same results bit for bit as
@@ -178,6 +183,7 @@ class XCSFConfig:
         _check_int("high_spikes", self.high_spikes, 1, self.window)
         _check_choice("snn_input", self.snn_input, SNN_INPUTS)
         _check_choice("snn_kernel", self.snn_kernel, SNN_KERNELS)
+        _check_choice("update_kernel", self.update_kernel, SNN_KERNELS)
         _check_int("snn_kernel_threads", self.snn_kernel_threads, 0, 1024)
         if not isinstance(self.eval_cache, bool):
             raise ValueError(f"eval_cache must be a bool, got {self.eval_cache!r}")

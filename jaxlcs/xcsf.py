@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 import envs
 from envs.base import action_decoding
-from jaxlcs import mlp, networks, patterns, snn, tcs
+from jaxlcs import mlp, native, networks, patterns, snn, tcs
 from jaxlcs.actions import (  # noqa: F401 - part of this module's interface
     choose_action,
     max_prediction,
@@ -237,31 +238,47 @@ def update_set(
 
     Order [BW]: exp, NLMS weights, error (against the updated prediction, as [BW] updates p before
     eps), action-set size, then fitness. MAM: while exp < 1/beta, eps and as use 1/exp.
+
+    The arithmetic is written as XLA's CPU code computes it once optimised (a division by a
+    constant or a scalar becomes a product with its reciprocal), so that the unoptimised
+    compile and the native kernel (`native.set_update`, `XCSFConfig.update_kernel`) compute the
+    same roundings. With the native kernel only the set's members are computed.
     """
+    if native.use_native(config.update_kernel, "update_kernel"):
+        return native.set_update(pop, in_set, x, payoff, config)
     f32 = pop.error.dtype
     exp = jnp.where(in_set, pop.exp + 1.0, pop.exp)
     xt = jnp.concatenate([jnp.full((1,), config.x0, f32), x.astype(f32)])
     p_old = pop.pred_w @ xt
     # SPEC 1.10 NLMS: w <- w + eta (P - p) x~ / |x~|^2
-    step = config.eta * (payoff - p_old) / jnp.dot(xt, xt)
+    step = (payoff - p_old) * nlms_scale(xt, config.eta)
     pred_w = jnp.where(in_set[:, None], pop.pred_w + step[:, None] * xt[None, :], pop.pred_w)
     p_new = pred_w @ xt
     rate = jnp.where(exp < 1.0 / config.beta, 1.0 / jnp.maximum(exp, 1.0), config.beta)
     error = jnp.where(in_set, pop.error + rate * (jnp.abs(payoff - p_new) - pop.error), pop.error)
     set_num = jnp.sum(jnp.where(in_set, pop.num, 0)).astype(f32)
     as_size = jnp.where(in_set, pop.as_size + rate * (set_num - pop.as_size), pop.as_size)
-    # SPEC 1.11 accuracy and relative accuracy
+    # SPEC 1.11 accuracy and relative accuracy: alpha (eps / eps0)^-nu above eps0
     eps0 = config.eps0_abs
-    kappa = jnp.where(
-        error < eps0, 1.0, config.alpha * jnp.power(jnp.maximum(error, eps0) / eps0, -config.nu)
-    )
+    ratio = jnp.maximum(error, eps0) * reciprocal32(eps0)
+    kappa = jnp.where(error < eps0, 1.0, jnp.power(ratio, -config.nu) * config.alpha)
     kn = jnp.where(in_set, kappa * pop.num, 0.0)
     total = tree_sum(kn)
-    rel = kn / jnp.where(total > 0, total, 1.0)
+    rel = kn * (1.0 / jnp.where(total > 0, total, 1.0))
     fitness = jnp.where(in_set, pop.fitness + config.beta * (rel - pop.fitness), pop.fitness)
     return pop.replace(
         exp=exp, pred_w=pred_w, error=error, as_size=as_size, fitness=fitness.astype(f32)
     )
+
+
+def nlms_scale(xt: jax.Array, eta: float) -> jax.Array:
+    """eta / |x~|^2 as XLA's optimised CPU code computes it: (1 / |x~|^2) * eta."""
+    return (1.0 / jnp.sum(xt * xt)) * eta
+
+
+def reciprocal32(v: float) -> float:
+    """1 / v rounded once in float32 (the constant XLA's simplifier puts for a division by v)."""
+    return float(np.float32(1.0) / np.float32(v))
 
 
 def ga_due(pop: Population, in_set: jax.Array, t: jax.Array, theta_ga: float) -> jax.Array:

@@ -1,19 +1,24 @@
-"""Native CPU kernels through the XLA FFI: the LIF population kernel of `jaxlcs.snn.evaluate`.
+"""Native CPU kernels through the XLA FFI: the LIF population kernel of `jaxlcs.snn.evaluate` and
+the set update of `jaxlcs.xcsf.update_set`.
 
 `lif.cc` beside this file computes what `snn._evaluate_population` computes, with the same float32
 operations in the same order, so its results are equal bit for bit
 (`tests/jaxlcs/test_native.py`); the XLA kernel spends its time moving weights into tiles and
 launching ~15000 small operations per call (`experiments/bench/kernels.py --profile`), the native
-one walks the classifiers once. No build step at install: the first use compiles `lif.cc` with the
-system C++ compiler (``$CXX``, else ``c++``) against `jax.ffi.include_dir()` into a cache folder
-(``$JAXLCS_CACHE_DIR``, else ``~/.cache/jaxlcs``), keyed by the source, the flags, the jaxlib
-version and the CPU, and later processes load it from there.
+one walks the classifiers once. `sets.cc` computes `update_set` for the set's members only, where
+XLA's elementwise code computes it for every row and keeps the old values outside the set (two
+`pow` passes over the population per step). No build step at install: the first use compiles
+both sources into one library with the system C++ compiler (``$CXX``, else ``c++``) against
+`jax.ffi.include_dir()` into a cache folder (``$JAXLCS_CACHE_DIR``, else ``~/.cache/jaxlcs``),
+keyed by the sources, the flags, the jaxlib version and the CPU, and later processes load it
+from there.
 
-`XCSFConfig.snn_kernel` picks the kernel: "auto" (the default) uses this one where it builds and
-the backend is the CPU, else the XLA kernel (with one warning saying why); "native" requires it
-and raises if it cannot be had; "xla" never uses it. Since the results are the same, the choice
-changes speed only. The equality is a property of this source and of the XLA CPU code it
-mirrors (which operations XLA fuses into one rounding, measured on jaxlib 0.10): on another jaxlib,
+`XCSFConfig.snn_kernel` and `XCSFConfig.update_kernel` pick the kernels: "auto" (the default)
+uses the native one where it builds and the backend is the CPU, else the XLA kernel (with one
+warning saying why); "native" requires it and raises if it cannot be had; "xla" never uses it.
+Since the results are the same, the choice changes speed only. The equality is a property of
+these sources and of the XLA CPU code they mirror (which operations XLA fuses into one rounding,
+which divisions its simplifier turns into products, measured on jaxlib 0.10): on another jaxlib,
 `tests/jaxlcs/test_native.py` is what says whether it still holds.
 """
 
@@ -36,8 +41,9 @@ import numpy as np
 
 from jaxlcs.config import SNN_KERNELS
 
-SOURCE = Path(__file__).with_name("lif.cc")
+SOURCES = (Path(__file__).with_name("lif.cc"), Path(__file__).with_name("sets.cc"))
 TARGET = "jaxlcs_lif"
+SET_TARGET = "jaxlcs_set_update"
 # -ffp-contract=off: no fused multiply-adds, so every operation rounds as XLA's does.
 FLAGS = ("-O3", "-march=native", "-ffp-contract=off", "-std=c++17", "-shared", "-fPIC")
 
@@ -65,15 +71,18 @@ def _cpu_id() -> str:
 def library_path(compiler: str) -> Path:
     """The cached library's path for this source, compiler, flags, jaxlib and CPU."""
     key = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), compiler.encode(), " ".join(FLAGS).encode()):
+    for src in SOURCES:
+        key.update(src.read_bytes())
+    for part in (compiler.encode(), " ".join(FLAGS).encode()):
         key.update(part)
     key.update(jax.__version__.encode() + jax.ffi.include_dir().encode() + _cpu_id().encode())
     return cache_dir() / f"lif-{key.hexdigest()[:16]}.so"
 
 
 def build() -> Path:
-    """Compile `lif.cc` into the cache (once; concurrent builders each write a temporary file
-    and rename it into place) and return the library's path. Raises NativeUnavailable."""
+    """Compile `lif.cc` and `sets.cc` into the cache (once; concurrent builders each write a
+    temporary file and rename it into place) and return the library's path. Raises
+    NativeUnavailable."""
     if not hasattr(jax, "ffi"):
         raise NativeUnavailable(f"jax {jax.__version__} has no jax.ffi (jax >= 0.4.31 has)")
     compiler = os.environ.get("CXX", "c++")
@@ -88,7 +97,7 @@ def build() -> Path:
         os.close(fd)
     except OSError as e:
         raise NativeUnavailable(f"cache folder {out.parent} is not writable: {e}") from e
-    cmd = [compiler, *FLAGS, "-I", jax.ffi.include_dir(), str(SOURCE), "-o", tmp]
+    cmd = [compiler, *FLAGS, "-I", jax.ffi.include_dir(), *map(str, SOURCES), "-o", tmp]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
         if res.returncode != 0:
@@ -105,10 +114,11 @@ def _load() -> Path:
     path = build()
     try:
         lib = ctypes.cdll.LoadLibrary(str(path))
-        handler = lib.JaxlcsLif
+        handler, set_handler = lib.JaxlcsLif, lib.JaxlcsSetUpdate
     except (OSError, AttributeError) as e:
         raise NativeUnavailable(f"cannot load {path}: {e}") from e
     jax.ffi.register_ffi_target(TARGET, jax.ffi.pycapsule(handler), platform="cpu")
+    jax.ffi.register_ffi_target(SET_TARGET, jax.ffi.pycapsule(set_handler), platform="cpu")
     return path
 
 
@@ -126,14 +136,15 @@ def _auto() -> bool:
     try:
         ensure()
     except NativeUnavailable as e:
-        warnings.warn(f"jaxlcs: the XLA LIF kernel is used ({e})", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"jaxlcs: the XLA kernels are used ({e})", RuntimeWarning, stacklevel=3)
         return False
     return True
 
 
-def use_native(choice: str) -> bool:
-    """Resolve `XCSFConfig.snn_kernel` ("auto", "native", "xla") to whether the native kernel
-    runs; "native" raises NativeUnavailable where it cannot be built or loaded."""
+def use_native(choice: str, field: str = "snn_kernel") -> bool:
+    """Resolve a kernel choice (`XCSFConfig.snn_kernel` or `update_kernel`, named by `field`:
+    "auto", "native", "xla") to whether the native kernel runs; "native" raises
+    NativeUnavailable where it cannot be built or loaded."""
     if choice == "xla":
         return False
     if choice == "native":
@@ -141,7 +152,7 @@ def use_native(choice: str) -> bool:
         return True
     if choice == "auto":
         return _auto()
-    raise ValueError(f"snn_kernel must be one of {SNN_KERNELS}, got {choice!r}")
+    raise ValueError(f"{field} must be one of {SNN_KERNELS}, got {choice!r}")
 
 
 def lif_population(net, x, state, params):
@@ -176,3 +187,35 @@ def lif_population(net, x, state, params):
         counts,
         state.replace(membrane=membrane, hidden_spikes=spikes),
     )
+
+
+def set_update(pop, in_set, x, payoff, config):
+    """`xcsf.update_set` for one population (no seed axis) through the native kernel: the same
+    Population, with exp, pred_w, error, as_size and fitness updated on the set's rows."""
+    ensure()
+    f32 = jnp.float32
+    xt = jnp.concatenate([jnp.full((1,), config.x0, f32), jnp.asarray(x, f32)])
+    scale = (1.0 / jnp.sum(xt * xt)) * config.eta  # as `xcsf.nlms_scale`
+    eps0 = config.eps0_abs
+    consts = jnp.stack(
+        [
+            jnp.asarray(payoff, f32),
+            scale.astype(f32),
+            f32(config.beta),
+            f32(1.0 / config.beta),
+            f32(config.alpha),
+            f32(config.nu),
+            f32(eps0),
+            np.float32(1.0) / np.float32(eps0),
+        ]
+    )
+    fields = ("exp", "pred_w", "error", "as_size", "fitness")
+    arrays = [getattr(pop, n).astype(f32) for n in fields]
+    call = jax.ffi.ffi_call(
+        SET_TARGET,
+        tuple(jax.ShapeDtypeStruct(a.shape, f32) for a in arrays),
+        vmap_method="sequential",
+        input_output_aliases={2 + i: i for i in range(len(fields))},
+    )
+    out = call(jnp.asarray(in_set, jnp.bool_), pop.num.astype(jnp.int32), *arrays, xt, consts)
+    return pop.replace(**dict(zip(fields, out, strict=True)))

@@ -19,9 +19,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxlcs import native, snn
+from jaxlcs import native, snn, xcsf
 from jaxlcs.config import XCSFConfig
-from jaxlcs.population import Networks, live_links, random_networks
+from jaxlcs.population import Networks, empty, live_links, random_networks
 from tests.jaxlcs import reference
 
 
@@ -199,6 +199,85 @@ def test_config_picks_the_kernel():
 def test_bad_kernel_choice_raises_value_error():
     with pytest.raises(ValueError, match="snn_kernel"):
         native.use_native("cuda")
+    with pytest.raises(ValueError, match="update_kernel"):
+        native.use_native("cuda", "update_kernel")
+    with pytest.raises(ValueError, match="update_kernel"):
+        XCSFConfig(update_kernel="gpu")
+
+
+# ---------------------------------------------------------------------------------------------
+# The set update (sets.cc) against XLA's elementwise `update_set`
+
+
+def _set_case(seed: int, c: int, n_in: int, frac: float):
+    """A population of c rows with varied learning state (young and experienced, errors below
+    and above eps0, numerosities 1-5, some rows dead), a set of about frac of the live rows, a
+    state x and a payoff."""
+    cfg = XCSFConfig(net="mlp", N=c)
+    rng = np.random.default_rng(seed)
+    pop = empty(cfg, n_in, 4)
+    c = pop.capacity
+    alive = rng.random(c) < 0.9
+    pop = pop.replace(
+        exp=jnp.asarray(rng.integers(0, 30, c), jnp.float32),
+        error=jnp.asarray(rng.exponential(20.0, c) * (rng.random(c) < 0.8), jnp.float32),
+        pred_w=jnp.asarray(rng.normal(0, 300, (c, n_in + 1)), jnp.float32),
+        as_size=jnp.asarray(rng.exponential(100.0, c), jnp.float32),
+        fitness=jnp.asarray(rng.random(c), jnp.float32),
+        num=jnp.asarray(np.where(alive, rng.integers(1, 6, c), 0), jnp.int32),
+        alive=jnp.asarray(alive),
+    )
+    in_set = jnp.asarray(alive & (rng.random(c) < frac))
+    x = jnp.asarray(rng.random(n_in), jnp.float32)
+    payoff = jnp.float32(rng.choice([0.0, 1000.0, rng.normal(600, 300)]))
+    return cfg, pop, in_set, x, payoff
+
+
+_SET_FIELDS = ("exp", "pred_w", "error", "as_size", "fitness")
+
+
+def _set_update(kernel):
+    """A jitted `update_set` of one kernel, returning the fields it changes (its own function,
+    compiled under the optimised-XLA fixture)."""
+
+    def f(pop, in_set, x, payoff, cfg):
+        new = xcsf.update_set(pop, in_set, x, payoff, cfg.replace(update_kernel=kernel))
+        return tuple(getattr(new, n) for n in _SET_FIELDS)
+
+    return jax.jit(f, static_argnums=4)
+
+
+@needs_native
+@pytest.mark.parametrize("n_in", [2, 6])
+@pytest.mark.parametrize("frac", [0.0, 0.01, 0.3, 1.0])
+def test_native_set_update_equals_xla_bit_for_bit(n_in, frac):
+    xla_f, native_f = _set_update("xla"), _set_update("native")
+    for seed in range(3):
+        cfg, pop, in_set, x, payoff = _set_case(seed, 997, n_in, frac)
+        want, got = xla_f(pop, in_set, x, payoff, cfg), native_f(pop, in_set, x, payoff, cfg)
+        for name, a, b in zip(_SET_FIELDS, want, got, strict=True):
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), (name, seed)
+        if frac > 0:  # the comparison has content: the set's rows changed
+            assert not np.array_equal(np.asarray(want[1]), np.asarray(pop.pred_w))
+
+
+@needs_native
+def test_native_set_update_under_vmap_over_seeds():
+    cases = [_set_case(30 + s, 500, 2, 0.2) for s in range(3)]
+    cfg = cases[0][0]
+    stack = partial(jax.tree.map, lambda *a: jnp.stack(a))
+    pops, sets = stack(*[c[1] for c in cases]), jnp.stack([c[2] for c in cases])
+    xs, payoffs = jnp.stack([c[3] for c in cases]), jnp.stack([c[4] for c in cases])
+
+    def batched(kernel):
+        f = _set_update(kernel)
+        return jax.jit(jax.vmap(lambda p, s, x, r: f(p, s, x, r, cfg)))(pops, sets, xs, payoffs)
+
+    want, got = batched("xla"), batched("native")
+    assert_equal(want, got)
+    alone = _set_update("native")
+    for s, (_, pop, in_set, x, payoff) in enumerate(cases):
+        assert_equal(jax.tree.map(lambda a, s=s: a[s], got), alone(pop, in_set, x, payoff, cfg))
 
 
 def test_a_failed_build_says_why(tmp_path, monkeypatch):
@@ -225,7 +304,7 @@ def test_auto_falls_back_to_xla_with_a_warning(monkeypatch):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             assert native.use_native("auto") is False
-        assert any("XLA LIF kernel" in str(w.message) for w in caught)
+        assert any("XLA kernels are used" in str(w.message) for w in caught)
         with pytest.raises(native.NativeUnavailable, match="test: no kernel"):
             native.use_native("native")
     finally:

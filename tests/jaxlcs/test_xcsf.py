@@ -25,8 +25,9 @@ def _pop_with(n: int, config: XCSFConfig, n_inputs: int = 2, n_actions: int = 4,
     )
 
 
-def test_update_set_matches_hand_computation():
-    cfg = XCSFConfig(net="mlp", N=10)
+@pytest.mark.parametrize("kernel", ["xla", "native"])
+def test_update_set_matches_hand_computation(kernel):
+    cfg = XCSFConfig(net="mlp", N=10, update_kernel=kernel)
     pop = _pop_with(3, cfg)
     pop = pop.replace(num=pop.num.at[1].set(2))
     in_set = jnp.zeros(pop.capacity, bool).at[jnp.array([0, 1])].set(True)
@@ -46,8 +47,9 @@ def test_update_set_matches_hand_computation():
     np.testing.assert_array_equal(new.pred_w[2], 0.0)
 
 
-def test_update_set_uses_beta_after_mam_and_accuracy_threshold():
-    cfg = XCSFConfig(net="mlp", N=10)
+@pytest.mark.parametrize("kernel", ["xla", "native"])
+def test_update_set_uses_beta_after_mam_and_accuracy_threshold(kernel):
+    cfg = XCSFConfig(net="mlp", N=10, update_kernel=kernel)
     pop = _pop_with(1, cfg)
     pop = pop.replace(
         exp=pop.exp.at[0].set(10.0),
