@@ -339,7 +339,15 @@ def _build(env, config: XCSFConfig, probes: bool, params, n_devices: int = 1) ->
             zeros(draws0),
         )
         steps, _, state, counts, out, draws = jax.lax.while_loop(cond, body, init)
-        out = out.replace(parents=jax.vmap(k.parents_of)(draws))
+        # Most calls end at a trial's end with no GA event: then no roulette is drawn (the
+        # host reads parents only where a GA fires).
+        parents = jax.lax.cond(
+            jnp.any(out.ga),
+            jax.vmap(k.parents_of),
+            lambda d: jnp.zeros(out.parents.shape, out.parents.dtype),
+            draws,
+        )
+        out = out.replace(parents=parents)
         return state, jax.vmap(layout.pack)(out), counts, steps
 
     jit = _per_seed(n_devices)

@@ -416,11 +416,11 @@ def identical(
     With `rows` [C] (bool), only those classifiers are compared (the others are False), and
     their weights' hashes (`population.weights_hash`, equal for equal weights; `hashes` [C] if
     the caller holds them, as `Population.whash`, else computed here) come first: only those
-    whose hash equals an offspring's are compared in full, IDENTICAL_CANDIDATES per offspring at
-    a time, in as many rounds as the most crowded offspring needs (one, unless hashes collide).
-    Same result as comparing everyone, at a fraction of the reads: at N = 20000 the full
-    comparison was nearly all of a GA call's insertion, and hashing every weight then 43% of
-    what remained (docs/benchmarks.md).
+    whose hash equals an offspring's are compared in full, one per offspring and round, in as
+    many rounds as the most crowded offspring needs (one, unless hashes collide or twins differ
+    in their rates). Same result as comparing everyone, at a fraction of the reads: at N = 20000
+    the full comparison was nearly all of a GA call's insertion, and hashing every weight then
+    43% of what remained (docs/benchmarks.md).
 
     With `seed` (and `rows`), `net` has a leading seed axis and seed `seed`'s classifiers are
     compared (`rates`, `rows` and `hashes` are that seed's): the candidates are gathered from
@@ -431,7 +431,6 @@ def identical(
             raise ValueError("identical: seed needs rows (the hashed comparison)")
         return _identical_dense(net, rates, net_rows, rates_rows)
     n, q = rows.shape[0], net_rows.weights.shape[0]
-    k = min(IDENTICAL_CANDIDATES, n)
     if seed is None:
         offset, pool = 0, net
     else:  # one flat [S * C, ...] pool (a bitcast); seed s's classifier c at s * C + c
@@ -441,32 +440,26 @@ def identical(
             hashes = weights_hash(net.weights[seed])
     hp = weights_hash(net.weights) if hashes is None else hashes
     hq = weights_hash(net_rows.weights)
-    candidate = rows[:, None] & (hp[:, None] == hq[None])
+    candidate = rows[:, None] & (hp[:, None] == hq[None])  # [n, q]
     count = jnp.max(jnp.sum(candidate, axis=0))
-    # Candidate indices per offspring first, then n (out of range: clipped when gathered,
-    # masked after comparing, dropped when written).
-    order = jax.vmap(lambda c: jnp.nonzero(c, size=n + k, fill_value=n)[0], in_axes=1)(candidate)
-    rows_q = jax.tree.map(lambda a: jnp.repeat(a, k, axis=0), net_rows)
-    rates_q = None if rates is None else jnp.repeat(rates_rows, k, axis=0)
+    cols = jnp.arange(q)
 
+    # One candidate per offspring and round, the first left (an offspring has at most one
+    # alive twin, so one round unless hashes collide): an argmax over the population instead
+    # of compacting every offspring's candidates (a cumulative sum over C each).
     def body(carry):
-        i, out = carry
-        idx = jax.lax.dynamic_slice_in_dim(order, i * k, k, axis=1)  # [Q, K]
-        flat_idx = jnp.minimum(idx, n - 1).reshape(-1)
-        take = lambda a, at=0: jnp.take(a, flat_idx + at, axis=0)  # noqa: E731
+        i, left, out = carry
+        first = jnp.argmax(left, axis=0).astype(jnp.int32)  # [q]
+        real = left[first, cols]
+        take = lambda a, at=0: jnp.take(a, first + at, axis=0)  # noqa: E731
         net_c = jax.tree.map(lambda a: take(a, offset), pool)
-        same = _identical_pairs(net_c, None if rates is None else take(rates), rows_q, rates_q)
-        same = same.reshape(q, k) & (idx < n)
-        return i + 1, out.at[idx, jnp.arange(q)[:, None]].set(same, mode="drop")
+        same = _identical_pairs(net_c, None if rates is None else take(rates), net_rows, rates_rows)
+        at = jnp.where(real, first, n)
+        return i + 1, left.at[first, cols].set(False), out.at[at, cols].set(same, mode="drop")
 
-    init = (jnp.int32(0), jnp.zeros((n, q), bool))
-    _, out = jax.lax.while_loop(lambda c: c[0] * k < count, body, init)
+    init = (jnp.int32(0), candidate, jnp.zeros((n, q), bool))
+    _, _, out = jax.lax.while_loop(lambda c: c[0] < count, body, init)
     return out
-
-
-# Population rows per offspring that `identical` compares in full per round after hashing: an
-# offspring has at most one alive twin (twins merge), so more candidates mean hash collisions.
-IDENTICAL_CANDIDATES = 8
 
 
 def _identical_pairs(net, rates, net_rows, rates_rows) -> jax.Array:

@@ -198,11 +198,11 @@ def test_identical_by_hash_equals_comparing_everyone(net_kind):
     """`identical(..., rows=)` hashes the weights and compares only the candidates; its result
     must be the every-classifier comparison's masked by `rows`: offspring with an alive twin, a
     dead twin only, twins differing in one weight or one link, a weight of -0.0 against 0.0,
-    more twins than the candidates per round, and with and without the rates."""
+    many twins (one compared per round), and with and without the rates."""
     cfg = XCSFConfig(net=net_kind, max_hidden=4)
     n = 300
     net, rates = random_networks(jax.random.PRNGKey(3), n, cfg, 2, n_hidden=2)
-    crowd = xcsf.IDENTICAL_CANDIDATES + 5
+    crowd = 13
     net = jax.tree.map(lambda a: a.at[200 : 200 + crowd].set(a[200]), net)  # many twins of 200
     rates = rates.at[200 : 200 + crowd].set(rates[200])
     net = net.replace(weights=net.weights.at[7, 0, 0].set(0.0))
