@@ -339,14 +339,21 @@ def _build(env, config: XCSFConfig, probes: bool, params, n_devices: int = 1) ->
             zeros(draws0),
         )
         steps, _, state, counts, out, draws = jax.lax.while_loop(cond, body, init)
-        # Most calls end at a trial's end with no GA event: then no roulette is drawn (the
-        # host reads parents only where a GA fires).
-        parents = jax.lax.cond(
-            jnp.any(out.ga),
-            jax.vmap(k.parents_of),
-            lambda d: jnp.zeros(out.parents.shape, out.parents.dtype),
-            draws,
-        )
+
+        # The roulettes of a set are drawn only where some seed's GA fires on it (most calls
+        # end at a trial's end with no GA event; the goal's set fires rarely): the host reads
+        # parents nowhere else. Each set's draw has its own key, so the others are unchanged.
+        def parents_of_set(j):
+            draw = jax.tree.map(lambda a: a[:, j : j + 1], draws)
+            return jax.lax.cond(
+                jnp.any(out.ga[:, j]),
+                jax.vmap(k.parents_of),
+                lambda d: jnp.zeros(out.parents[:, j : j + 1].shape, out.parents.dtype),
+                draw,
+            )
+
+        n_sets = out.ga.shape[1]
+        parents = jnp.concatenate([parents_of_set(j) for j in range(n_sets)], axis=1)
         out = out.replace(parents=parents)
         return state, jax.vmap(layout.pack)(out), counts, steps
 
