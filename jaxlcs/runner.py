@@ -634,7 +634,7 @@ class Run:
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         active = ~self.finished
         self.state, packed, counts, n_steps = self._advance(
-            self.state, jnp.asarray(active), jnp.asarray(max_steps, jnp.int32)
+            self.state, *self._device_args(active, max_steps)
         )
         packed, counts, n_steps = jax.device_get((packed, counts, n_steps))
         out = self._out_layout.unpack(packed)
@@ -649,6 +649,16 @@ class Run:
         if ended.size:
             self._record(ended, out)
         return ended
+
+    def _device_args(self, active: np.ndarray, max_steps: int) -> tuple[jax.Array, jax.Array]:
+        """`_advance`'s (active, max_steps) as device arrays, made again only when they change
+        (two host-to-device transfers cost ~0.2 ms, at every call)."""
+        key = (active.tobytes(), max_steps)
+        cached = getattr(self, "_device_args_cache", None)
+        if cached is None or cached[0] != key:
+            cached = (key, (jnp.asarray(active), jnp.asarray(max_steps, jnp.int32)))
+            self._device_args_cache = cached
+        return cached[1]
 
     def _run_ga(self, events: np.ndarray, parents: np.ndarray) -> None:
         """Host GA (SPEC 3.1-3.5 via `jaxlcs.ga.mutate`), then the device insertion: one call
