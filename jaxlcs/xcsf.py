@@ -113,6 +113,40 @@ def with_cache(pop: Population, config: XCSFConfig, n_inputs: int) -> Population
     return pop.replace(cache=cache)
 
 
+def population_read_out(
+    pop: Population, x: jax.Array, config: XCSFConfig, table: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """`read_out(population_high(...))`: match mask [C] and advocated action [C] of every
+    classifier on x, membranes fresh. A spiking population with pattern tables reads both from
+    its classifiers' output codes (`patterns.encode`) without unpacking them into [C, 3] bits."""
+    if pop.cache is None or config.net == "mlp":
+        return read_out(population_high(pop, x, config), pop.alive, table)
+    code = _population_codes(pop, x, config)
+    # decode(high) = 2 (1 - b0) + (1 - b1) for the code's bits b0 (out1) and b1 (out2).
+    lut = table[jnp.array([3 - 2 * (c & 1) - (c >> 1) for c in range(4)], jnp.int32)]
+    match = pop.alive & ((code & 4) == 0)  # the don't-match neuron (bit 2) is low
+    return match, lut[(code & 3).astype(jnp.int32)]
+
+
+def _population_codes(pop: Population, x: jax.Array, config: XCSFConfig) -> jax.Array:
+    """Output codes [C] uint8 of a spiking population with pattern tables on x: the table entry
+    of x's pattern where it is certain, else the fresh-membrane evaluation's (`evaluate_if`)."""
+    n_inputs = x.shape[-1]
+    ps = patterns.for_config(config, n_inputs)
+    p, certain = patterns.pattern_of(ps, x)
+    looked_up = jnp.take(pop.cache["table"], p, axis=1)
+
+    # The fallback builds its fresh membranes inside its loop, from the loop's round counter (a
+    # float32 0): built outside, they would be filled at every step; a body that did not
+    # depend on its carry would be hoisted out of the loop by XLA, and run at every step.
+    def fresh(zero):
+        c_ini = jnp.float32(config.snn_c_ini) + zero
+        return snn.initial_state(pop.capacity, n_inputs, config.max_hidden, c_ini)
+
+    evaluated, _ = evaluate_if(~certain, pop.net, x, fresh, config)
+    return jnp.where(certain, looked_up, patterns.encode(evaluated))
+
+
 def population_high(pop: Population, x: jax.Array, config: XCSFConfig) -> jax.Array:
     """High bits [C, 3] of every classifier on x [I], membranes fresh (non-TCS, SPEC 2.7), from
     the evaluation cache where the population has one: the MLP's forward pass from its cached
@@ -124,19 +158,7 @@ def population_high(pop: Population, x: jax.Array, config: XCSFConfig) -> jax.Ar
         return evaluate(pop.net, x, config, n_inputs)
     if config.net == "mlp":
         return mlp.evaluate_cached(pop.cache, pop.net, x)
-    ps = patterns.for_config(config, n_inputs)
-    p, certain = patterns.pattern_of(ps, x)
-    looked_up = patterns.decode(jnp.take(pop.cache["table"], p, axis=1))
-
-    # The fallback builds its fresh membranes inside its loop, from the loop's round counter (a
-    # float32 0): built outside, they would be filled at every step; a body that did not
-    # depend on its carry would be hoisted out of the loop by XLA, and run at every step.
-    def fresh(zero):
-        c_ini = jnp.float32(config.snn_c_ini) + zero
-        return snn.initial_state(pop.capacity, n_inputs, config.max_hidden, c_ini)
-
-    evaluated, _ = evaluate_if(~certain, pop.net, x, fresh, config)
-    return jnp.where(certain, looked_up, evaluated)
+    return patterns.decode(_population_codes(pop, x, config))
 
 
 def write_cache(
@@ -812,7 +834,7 @@ class Kernels:
         key, k_cover, k_act, k_env, k_reset, k_p1, k_p2 = jax.random.split(s.key, 7)
         pop = s.pop
         x = s.obs
-        match, act = read_out(population_high(pop, x, cfg), pop.alive, self.table)
+        match, act = population_read_out(pop, x, cfg, self.table)
         pop, match, act, cover_failed, born = cover(
             pop, k_cover, x, match, act, s.t, self.table, self.n_actions, cfg
         )
