@@ -31,7 +31,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import envs
-from jaxlcs import ga, metrics, tcs, xcsf
+from jaxlcs import _malloc, ga, metrics, tcs, xcsf
 from jaxlcs.config import XCSFConfig
 from jaxlcs.population import empty, population_stats
 
@@ -517,6 +517,7 @@ class Run:
     ):
         if not isinstance(config, XCSFConfig):
             raise ValueError(f"config must be an XCSFConfig, got {type(config).__name__}")
+        _malloc.tune()  # the step loop's temporaries from a kept heap (jaxlcs._malloc)
         if len(seeds) < 1:
             raise ValueError("seeds must hold at least one seed")
         if len(set(seeds)) != len(seeds):
