@@ -12,6 +12,7 @@ from dataclasses import dataclass
 NET_KINDS = ("snn", "mlp")
 MUTATION_DISTRIBUTIONS = ("uniform", "normal")
 MUTATION_SCALES = ("fixed", "mu")
+ERROR_ORDERS = ("after_prediction", "before_prediction")
 TCS_TIME_BASES = ("formations", "steps")
 MERGE_ON = ("network", "genome")
 CONNECTION_SELECTION = ("per_link", "per_network")
@@ -138,6 +139,11 @@ class XCSFConfig:
     # "explore" only on explore trials' updates, as xcsf, whose clock is the count of its EA
     # calls (one per explore update).
     ga_clock: str = "all"
+    # Order of the error update (SPEC 1.9 [A]): "after_prediction" (the default) moves the NLMS
+    # weights first and measures the error against the updated prediction, as [BW]'s algorithmic
+    # description; "before_prediction" measures it against the prediction before the update,
+    # as xcsf's cl_update (error, set size, then prediction).
+    error_order: str = "after_prediction"
     # Covering (SPEC 1.3)
     cover_batch: int = 256
     cover_max_tries: int = 1_000_000
@@ -200,6 +206,7 @@ class XCSFConfig:
         _check_range("mutation_size", self.mutation_size, 0.0, 2.0)
         _check_choice("mutation_distribution", self.mutation_distribution, MUTATION_DISTRIBUTIONS)
         _check_choice("mutation_scale", self.mutation_scale, MUTATION_SCALES)
+        _check_choice("error_order", self.error_order, ERROR_ORDERS)
         _check_choice("merge_on", self.merge_on, MERGE_ON)
         _check_choice("connection_selection", self.connection_selection, CONNECTION_SELECTION)
         _check_choice("explore_selection", self.explore_selection, EXPLORE_SELECTIONS)

@@ -259,7 +259,9 @@ def update_set(
     """Update the classifiers of the set mask [C] with payoff P, predictions taken at x.
 
     Order [BW]: exp, NLMS weights, error (against the updated prediction, as [BW] updates p before
-    eps), action-set size, then fitness. MAM: while exp < 1/beta, eps and as use 1/exp.
+    eps; against the prediction before the update under config.error_order
+    "before_prediction", as xcsf), action-set size, then fitness. MAM: while exp < 1/beta, eps
+    and as use 1/exp.
 
     The arithmetic is written as XLA's CPU code computes it once optimised (a division by a
     constant or a scalar becomes a product with its reciprocal), so that the unoptimised
@@ -275,9 +277,10 @@ def update_set(
     # SPEC 1.10 NLMS: w <- w + eta (P - p) x~ / |x~|^2
     step = (payoff - p_old) * nlms_scale(xt, config.eta)
     pred_w = jnp.where(in_set[:, None], pop.pred_w + step[:, None] * xt[None, :], pop.pred_w)
-    p_new = pred_w @ xt
+    # The error against the updated prediction ([BW]), or the one before it (xcsf).
+    p_err = pred_w @ xt if config.error_order == "after_prediction" else p_old
     rate = jnp.where(exp < 1.0 / config.beta, 1.0 / jnp.maximum(exp, 1.0), config.beta)
-    error = jnp.where(in_set, pop.error + rate * (jnp.abs(payoff - p_new) - pop.error), pop.error)
+    error = jnp.where(in_set, pop.error + rate * (jnp.abs(payoff - p_err) - pop.error), pop.error)
     set_num = jnp.sum(jnp.where(in_set, pop.num, 0)).astype(f32)
     as_size = jnp.where(in_set, pop.as_size + rate * (set_num - pop.as_size), pop.as_size)
     # SPEC 1.11 accuracy and relative accuracy: alpha (eps / eps0)^-nu above eps0

@@ -217,5 +217,12 @@ def set_update(pop, in_set, x, payoff, config):
         vmap_method="sequential",
         input_output_aliases={2 + i: i for i in range(len(fields))},
     )
-    out = call(jnp.asarray(in_set, jnp.bool_), pop.num.astype(jnp.int32), *arrays, xt, consts)
+    out = call(
+        jnp.asarray(in_set, jnp.bool_),
+        pop.num.astype(jnp.int32),
+        *arrays,
+        xt,
+        consts,
+        error_before=np.int64(config.error_order == "before_prediction"),
+    )
     return pop.replace(**dict(zip(fields, out, strict=True)))

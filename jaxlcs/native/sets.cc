@@ -57,7 +57,7 @@ ffi::Error SetUpdateImpl(ffi::Buffer<ffi::PRED> in_set, ffi::Buffer<ffi::S32> nu
                          ffi::ResultBuffer<ffi::F32> pred_w_out,
                          ffi::ResultBuffer<ffi::F32> error_out,
                          ffi::ResultBuffer<ffi::F32> as_size_out,
-                         ffi::ResultBuffer<ffi::F32> fitness_out) {
+                         ffi::ResultBuffer<ffi::F32> fitness_out, int64_t error_before) {
   const int64_t n = in_set.element_count();
   auto wd = pred_w.dimensions();
   if (wd.size() != 2 || wd[0] != n) return ffi::Error::InvalidArgument("pred_w must be [C, P]");
@@ -107,8 +107,11 @@ ffi::Error SetUpdateImpl(ffi::Buffer<ffi::PRED> in_set, ffi::Buffer<ffi::S32> nu
     for (int64_t j = 1; j < p; ++j) p_old = std::fmaf(w[j], x[j], p_old);
     const float step = (payoff - p_old) * scale;
     for (int64_t j = 0; j < p; ++j) w[j] = std::fmaf(step, x[j], w[j]);
+    // The error is measured against the updated prediction, or (error_before, xcsf's order)
+    // the one before the update.
     float p_new = w[0] * x[0];
     for (int64_t j = 1; j < p; ++j) p_new = std::fmaf(w[j], x[j], p_new);
+    if (error_before) p_new = p_old;
     const float rate = e < inv_beta ? 1.0f / std::fmax(e, 1.0f) : beta;
     const float err = std::fmaf(rate, std::fabs(payoff - p_new) - err_o[i], err_o[i]);
     err_o[i] = err;
@@ -145,4 +148,5 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxlcsSetUpdate, SetUpdateImpl,
                                   .Ret<ffi::Buffer<ffi::F32>>()   // pred_w
                                   .Ret<ffi::Buffer<ffi::F32>>()   // error
                                   .Ret<ffi::Buffer<ffi::F32>>()   // as_size
-                                  .Ret<ffi::Buffer<ffi::F32>>());  // fitness
+                                  .Ret<ffi::Buffer<ffi::F32>>()   // fitness
+                                  .Attr<int64_t>("error_before"));

@@ -250,10 +250,12 @@ def _set_update(kernel):
 @needs_native
 @pytest.mark.parametrize("n_in", [2, 6])
 @pytest.mark.parametrize("frac", [0.0, 0.01, 0.3, 1.0])
-def test_native_set_update_equals_xla_bit_for_bit(n_in, frac):
+@pytest.mark.parametrize("order", ["after_prediction", "before_prediction"])
+def test_native_set_update_equals_xla_bit_for_bit(n_in, frac, order):
     xla_f, native_f = _set_update("xla"), _set_update("native")
     for seed in range(3):
         cfg, pop, in_set, x, payoff = _set_case(seed, 997, n_in, frac)
+        cfg = cfg.replace(error_order=order)
         want, got = xla_f(pop, in_set, x, payoff, cfg), native_f(pop, in_set, x, payoff, cfg)
         for name, a, b in zip(_SET_FIELDS, want, got, strict=True):
             assert np.asarray(a).tobytes() == np.asarray(b).tobytes(), (name, seed)

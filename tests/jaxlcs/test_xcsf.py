@@ -48,6 +48,20 @@ def test_update_set_matches_hand_computation(kernel):
 
 
 @pytest.mark.parametrize("kernel", ["xla", "native"])
+def test_update_set_error_before_the_prediction_update(kernel):
+    # xcsf's order: the error is measured against the prediction before the NLMS step. With the
+    # first test's numbers: p = 0 before, so eps = |1000 - 0| = 1000 (not 800), and the
+    # weights move as before.
+    cfg = XCSFConfig(net="mlp", N=10, update_kernel=kernel, error_order="before_prediction")
+    pop = _pop_with(3, cfg)
+    in_set = jnp.zeros(pop.capacity, bool).at[jnp.array([0, 1])].set(True)
+    new = xcsf.update_set(pop, in_set, jnp.array([0.5, 0.2]), jnp.float32(1000.0), cfg)
+    np.testing.assert_allclose(new.error[:3], [1000, 1000, 0], rtol=1e-6)
+    xt = np.array([1.0, 0.5, 0.2])
+    np.testing.assert_allclose(new.pred_w[1], 0.2 * 1000 * xt / 1.29, rtol=1e-5)
+
+
+@pytest.mark.parametrize("kernel", ["xla", "native"])
 def test_update_set_uses_beta_after_mam_and_accuracy_threshold(kernel):
     cfg = XCSFConfig(net="mlp", N=10, update_kernel=kernel)
     pop = _pop_with(1, cfg)
