@@ -72,6 +72,12 @@ def tree_sum(x: jax.Array, axis: int = -1) -> jax.Array:
     return x[..., 0]
 
 
+def reciprocal32(v: float) -> float:
+    """1 / v rounded once in float32: the constant XLA's simplifier puts in place of a division
+    by the constant v (and the native set update's 1 / eps0)."""
+    return float(np.float32(1.0) / np.float32(v))
+
+
 def float32_at_least(x: float) -> float:
     """The smallest float32 value >= x (x rounded up to float32), as a python float."""
     v = np.float32(x)

@@ -518,6 +518,7 @@ class Run:
         if not isinstance(config, XCSFConfig):
             raise ValueError(f"config must be an XCSFConfig, got {type(config).__name__}")
         _malloc.tune()  # the step loop's temporaries from a kept heap (jaxlcs._malloc)
+        self._device_args_cache = None  # (key, device arrays) of `_device_args`
         if len(seeds) < 1:
             raise ValueError("seeds must hold at least one seed")
         if len(set(seeds)) != len(seeds):
@@ -655,7 +656,7 @@ class Run:
         """`_advance`'s (active, max_steps) as device arrays, made again only when they change
         (two host-to-device transfers cost ~0.2 ms, at every call)."""
         key = (active.tobytes(), max_steps)
-        cached = getattr(self, "_device_args_cache", None)
+        cached = self._device_args_cache
         if cached is None or cached[0] != key:
             cached = (key, (jnp.asarray(active), jnp.asarray(max_steps, jnp.int32)))
             self._device_args_cache = cached

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
 import envs
@@ -24,7 +23,7 @@ from jaxlcs.actions import (  # noqa: F401 - part of this module's interface
     prediction_array,
 )
 from jaxlcs.config import XCSFConfig
-from jaxlcs.numerics import tree_sum
+from jaxlcs.numerics import reciprocal32, tree_sum
 from jaxlcs.population import (
     N_OUTPUTS,
     Networks,
@@ -268,14 +267,16 @@ def update_set(
     compile and the native kernel (`native.set_update`, `XCSFConfig.update_kernel`) compute the
     same roundings. With the native kernel only the set's members are computed.
     """
-    if native.use_native(config.update_kernel, "update_kernel"):
-        return native.set_update(pop, in_set, x, payoff, config)
     f32 = pop.error.dtype
-    exp = jnp.where(in_set, pop.exp + 1.0, pop.exp)
     xt = jnp.concatenate([jnp.full((1,), config.x0, f32), x.astype(f32)])
+    # SPEC 1.10 NLMS: w <- w + eta (P - p) x~ / |x~|^2, eta / |x~|^2 as XLA's optimised code
+    # computes it: (1 / |x~|^2) * eta
+    scale = (1.0 / jnp.sum(xt * xt)) * config.eta
+    if native.use_native(config.update_kernel, "update_kernel"):
+        return native.set_update(pop, in_set, xt, scale, payoff, config)
+    exp = jnp.where(in_set, pop.exp + 1.0, pop.exp)
     p_old = pop.pred_w @ xt
-    # SPEC 1.10 NLMS: w <- w + eta (P - p) x~ / |x~|^2
-    step = (payoff - p_old) * nlms_scale(xt, config.eta)
+    step = (payoff - p_old) * scale
     pred_w = jnp.where(in_set[:, None], pop.pred_w + step[:, None] * xt[None, :], pop.pred_w)
     # The error against the updated prediction ([BW]), or the one before it (xcsf).
     p_err = pred_w @ xt if config.error_order == "after_prediction" else p_old
@@ -294,16 +295,6 @@ def update_set(
     return pop.replace(
         exp=exp, pred_w=pred_w, error=error, as_size=as_size, fitness=fitness.astype(f32)
     )
-
-
-def nlms_scale(xt: jax.Array, eta: float) -> jax.Array:
-    """eta / |x~|^2 as XLA's optimised CPU code computes it: (1 / |x~|^2) * eta."""
-    return (1.0 / jnp.sum(xt * xt)) * eta
-
-
-def reciprocal32(v: float) -> float:
-    """1 / v rounded once in float32 (the constant XLA's simplifier puts for a division by v)."""
-    return float(np.float32(1.0) / np.float32(v))
 
 
 def ga_due(pop: Population, in_set: jax.Array, t: jax.Array, theta_ga: float) -> jax.Array:

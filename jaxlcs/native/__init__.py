@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxlcs.config import SNN_KERNELS
+from jaxlcs.numerics import reciprocal32
 
 SOURCES = (Path(__file__).with_name("lif.cc"), Path(__file__).with_name("sets.cc"))
 TARGET = "jaxlcs_lif"
@@ -189,24 +190,23 @@ def lif_population(net, x, state, params):
     )
 
 
-def set_update(pop, in_set, x, payoff, config):
-    """`xcsf.update_set` for one population (no seed axis) through the native kernel: the same
-    Population, with exp, pred_w, error, as_size and fitness updated on the set's rows."""
+def set_update(pop, in_set, xt, scale, payoff, config):
+    """`xcsf.update_set` for one population (no seed axis) through the native kernel, from its
+    x~ = (x0, x) and NLMS scale eta / |x~|^2 as `update_set` computes them: the same Population,
+    with exp, pred_w, error, as_size and fitness updated on the set's rows."""
     ensure()
     f32 = jnp.float32
-    xt = jnp.concatenate([jnp.full((1,), config.x0, f32), jnp.asarray(x, f32)])
-    scale = (1.0 / jnp.sum(xt * xt)) * config.eta  # as `xcsf.nlms_scale`
     eps0 = config.eps0_abs
     consts = jnp.stack(
         [
             jnp.asarray(payoff, f32),
-            scale.astype(f32),
+            jnp.asarray(scale, f32),
             f32(config.beta),
             f32(1.0 / config.beta),
             f32(config.alpha),
             f32(config.nu),
             f32(eps0),
-            np.float32(1.0) / np.float32(eps0),
+            f32(reciprocal32(eps0)),
         ]
     )
     fields = ("exp", "pred_w", "error", "as_size", "fitness")
@@ -221,7 +221,7 @@ def set_update(pop, in_set, x, payoff, config):
         jnp.asarray(in_set, jnp.bool_),
         pop.num.astype(jnp.int32),
         *arrays,
-        xt,
+        jnp.asarray(xt, f32),
         consts,
         error_before=np.int64(config.error_order == "before_prediction"),
     )

@@ -30,6 +30,14 @@ namespace ffi = xla::ffi;
 
 namespace {
 
+// w . x over p entries in index order, each product after the first fused into its add (the
+// order of XLA's [C, P] x [P] dot).
+inline float Dot(const float* w, const float* x, int64_t p) {
+  float acc = w[0] * x[0];
+  for (int64_t j = 1; j < p; ++j) acc = std::fmaf(w[j], x[j], acc);
+  return acc;
+}
+
 // `numerics.tree_sum` of x[0, n): add the upper half onto the lower one, level by level.
 float TreeSum(std::vector<float>& x, int64_t n) {
   if (n == 0) return 0.0f;
@@ -103,17 +111,14 @@ ffi::Error SetUpdateImpl(ffi::Buffer<ffi::PRED> in_set, ffi::Buffer<ffi::S32> nu
     const float e = e_o[i] + 1.0f;
     e_o[i] = e;
     float* w = w_o + i * p;
-    float p_old = w[0] * x[0];
-    for (int64_t j = 1; j < p; ++j) p_old = std::fmaf(w[j], x[j], p_old);
+    const float p_old = Dot(w, x, p);
     const float step = (payoff - p_old) * scale;
     for (int64_t j = 0; j < p; ++j) w[j] = std::fmaf(step, x[j], w[j]);
     // The error is measured against the updated prediction, or (error_before, xcsf's order)
     // the one before the update.
-    float p_new = w[0] * x[0];
-    for (int64_t j = 1; j < p; ++j) p_new = std::fmaf(w[j], x[j], p_new);
-    if (error_before) p_new = p_old;
+    const float p_err = error_before ? p_old : Dot(w, x, p);
     const float rate = e < inv_beta ? 1.0f / std::fmax(e, 1.0f) : beta;
-    const float err = std::fmaf(rate, std::fabs(payoff - p_new) - err_o[i], err_o[i]);
+    const float err = std::fmaf(rate, std::fabs(payoff - p_err) - err_o[i], err_o[i]);
     err_o[i] = err;
     as_o[i] = std::fmaf(rate, set_num_f - as_o[i], as_o[i]);
     const float kappa = err < eps0 ? 1.0f : std::pow(std::fmax(err, eps0) * inv_eps0, -nu) * alpha;

@@ -1,20 +1,18 @@
 """jaxlcs._malloc: glibc malloc settings, applied once, skippable, never an error."""
 
+import os
 import subprocess
 import sys
 
 import pytest
 
 CHILD = """
-import ctypes, ctypes.util, sys
 from jaxlcs import _malloc
 print(_malloc.tune(), _malloc.tune())
 """
 
 
 def _run(env_extra):
-    import os
-
     env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
     env.update(env_extra)
     out = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True, text=True)
