@@ -129,12 +129,13 @@ class XCSFConfig:
     # Connection selection (SPEC 3.5 [A]): "per_link" flips each live legal link with probability
     # tau; "per_network" flips one uniformly chosen live legal link with probability tau.
     connection_selection: str = "per_link"
-    # Explore action selection of the multistep loop (SPEC 1.6 [A]): "uniform" (the default,
-    # decided by docs/readings.md) picks uniformly among the actions with advocates in [M]
-    # (every action once covering has filled [M]): Butz & Wilson's and xcsf's pa_rand_action,
-    # the paper's "random during an explore trial" of traditional XCSF; "roulette" on
-    # max(PA, 0) over those actions. TCS keeps its roulette, the paper's for TCS.
-    explore_selection: str = "uniform"
+    # Explore action selection of the multistep loop (SPEC 1.6): "roulette" (the default) on
+    # max(PA, 0) over the actions with advocates in [M], as [P] Sect. 6 sets its experiments'
+    # exploration mode ("roulette wheel action selection"); "uniform" picks uniformly among
+    # them (every action once covering has filled [M]): Butz & Wilson's and xcsf's
+    # pa_rand_action, [P]'s "random during an explore trial" of traditional XCSF
+    # (docs/readings.md). TCS always explores by the roulette.
+    explore_selection: str = "roulette"
     # The GA clock t (SPEC 1.12 [A]): "all" ticks on every set update, exploit trials' included;
     # "explore" only on explore trials' updates, as xcsf, whose clock is the count of its EA
     # calls (one per explore update).

@@ -49,7 +49,7 @@ def test_exploit_is_greedy_whatever_the_explore_selection(selection):
 
 
 def test_config_validates_the_readings():
-    assert XCSFConfig().explore_selection == "uniform" and XCSFConfig().ga_clock == "all"
+    assert XCSFConfig().explore_selection == "roulette" and XCSFConfig().ga_clock == "all"
     with pytest.raises(ValueError, match=r"explore_selection must be one of \('roulette', 'uni"):
         XCSFConfig(explore_selection="random")
     with pytest.raises(ValueError, match=r"ga_clock must be one of \('all', 'explore'\)"):
