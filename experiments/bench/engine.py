@@ -109,7 +109,7 @@ def engine_config(net: str, n: int) -> XCSFConfig:
 # ------------------------------------------------------------------------------- the engine
 
 
-class _Timed:
+class Timed:
     """Host side: a callable that blocks on its wrapped callable's result and keeps the wall time
     of every call since the last `take`."""
 
@@ -175,7 +175,7 @@ class EngineCase:
             devices=devices,
         )
         prefill(self.run, jax.random.PRNGKey(12345))
-        self.timers = {name: _Timed(getattr(self.run, name)) for name in TIMED}
+        self.timers = {name: Timed(getattr(self.run, name)) for name in TIMED}
         for name, timer in self.timers.items():
             setattr(self.run, name, timer)
         self.blocks: list[dict] = []

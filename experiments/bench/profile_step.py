@@ -30,7 +30,7 @@ from pathlib import Path
 
 import jax
 
-from experiments.bench.engine import EngineCase
+from experiments.bench.engine import EngineCase, Timed
 from experiments.common import machine_info, write_json
 from jaxlcs.runner import Run
 
@@ -57,19 +57,12 @@ def op_totals(trace_dir: str) -> dict[str, tuple[int, int]]:
     return {k: (total[k], calls[k]) for k in total}
 
 
-def _time_host(run: Run) -> dict[str, list[float]]:
-    """Wrap the run's host GA and trial recording to time them; {"ga": [s...], "record": [...]}."""
-    times: dict[str, list[float]] = {"ga": [], "record": []}
-    for key, attr in (("ga", "_run_ga"), ("record", "_record")):
-        inner = getattr(run, attr)
-
-        def timed(*a, inner=inner, out=times[key]):
-            t = time.perf_counter()
-            inner(*a)
-            out.append(time.perf_counter() - t)
-
-        setattr(run, attr, timed)
-    return times
+def _time_host(run: Run) -> dict[str, Timed]:
+    """Time the run's host GA and trial recording: {"ga": ..., "record": ...}, each a `Timed`
+    put in place of its method."""
+    timers = {"ga": Timed(run._run_ga), "record": Timed(run._record)}
+    run._run_ga, run._record = timers["ga"], timers["record"]
+    return timers
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -115,6 +108,7 @@ def main(argv: list[str] | None = None) -> dict:
         trials = int(run.trials_done.sum() - trials0)
         ga_events = int(run.counters["ga_events"].sum() - ga0)
         ops = op_totals(trace_dir)
+    host_s = {k: sum(t.times) for k, t in host.items()}
     ranked = sorted(ops.items(), key=lambda kv: -kv[1][0])
     rows = [
         {
@@ -137,14 +131,14 @@ def main(argv: list[str] | None = None) -> dict:
         "device_calls": calls,
         "trials": trials,
         "ga_events": ga_events,
-        "host_s": {k: sum(v) for k, v in host.items()},
+        "host_s": host_s,
         "wall_s": wall,
         "ops": rows,
     }
     print(f"{args.net} N={args.N} S={args.seeds}: {steps} steps in {wall:.1f} s "
           f"({1e3 * wall / steps:.2f} ms/step while traced), {steps / calls:.1f} steps per "
           f"device call, {trials} trials, a GA event per {steps / max(ga_events, 1):.1f} steps; "
-          f"host GA {sum(host['ga']):.1f} s, records {sum(host['record']):.1f} s")  # fmt: skip
+          f"host GA {host_s['ga']:.1f} s, records {host_s['record']:.1f} s")  # fmt: skip
     print(f"{'us/step':>9} {'calls/step':>10} {'us/call':>9}  op")
     for r in rows[: args.top]:
         us, calls, per = r["us_per_step"], r["calls_per_step"], r["us_per_call"]
